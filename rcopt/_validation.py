@@ -1,0 +1,123 @@
+"""Validators for the public boundary.
+
+Each ``check_*`` helper takes the user's value and a name for messages, raises
+:class:`rcopt.errors.InputError` (a ``ValueError``) saying what was received and what was
+expected, and returns the cleaned value (a float or a float ``numpy.ndarray``), so callers write
+``q = check_vector("q", q, size=n)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from rcopt.errors import InputError
+
+__all__ = [
+    "check_scalar",
+    "check_vector",
+    "check_matrix",
+    "check_increasing",
+    "check_choice",
+]
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def check_scalar(
+    name: str,
+    value: Any,
+    *,
+    positive: bool = False,
+    nonnegative: bool = False,
+    integer: bool = False,
+) -> float:
+    """Return ``value`` as a finite float (or int when ``integer``), or raise InputError."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        kind = "an integer" if integer else "a real number"
+        raise InputError(f"{name} = {_describe(value)}; expected {kind}.")
+    if integer and not float(value).is_integer():
+        raise InputError(f"{name} = {_describe(value)}; expected an integer.")
+    out = int(value) if integer else float(value)
+    if not np.isfinite(out):
+        raise InputError(f"{name} = {_describe(value)}; expected a finite number.")
+    if positive and not out > 0:
+        raise InputError(f"{name} = {_describe(value)}; expected a positive number.")
+    if nonnegative and not out >= 0:
+        raise InputError(f"{name} = {_describe(value)}; expected a number >= 0.")
+    return out
+
+
+def check_vector(
+    name: str,
+    value: Any,
+    *,
+    size: int | None = None,
+    min_size: int = 0,
+    positive: bool = False,
+    nonnegative: bool = False,
+) -> np.ndarray:
+    """Return ``value`` as a finite 1-D float array, or raise InputError.
+
+    A scalar is accepted when ``size`` is 1. Sizes, signs and finiteness are checked.
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} = {_describe(value)}; expected a vector of real numbers.") from err
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise InputError(f"{name} has shape {arr.shape}; expected a 1-D vector.")
+    if size is not None and arr.size != size:
+        raise InputError(f"{name} has {arr.size} entries; expected {size}.")
+    if arr.size < min_size:
+        raise InputError(f"{name} has {arr.size} entries; expected at least {min_size}.")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} = {_describe(value)}; expected finite numbers (no NaN or inf).")
+    if positive and not np.all(arr > 0):
+        raise InputError(f"{name} = {_describe(value)}; expected every entry > 0.")
+    if nonnegative and not np.all(arr >= 0):
+        raise InputError(f"{name} = {_describe(value)}; expected every entry >= 0.")
+    return arr
+
+
+def check_matrix(name: str, value: Any, *, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """Return ``value`` as a finite 2-D float array of the given shape, or raise InputError."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} = {_describe(value)}; expected a matrix of real numbers.") from err
+    if arr.ndim != 2:
+        raise InputError(f"{name} has shape {arr.shape}; expected a 2-D matrix.")
+    if shape is not None and arr.shape != tuple(shape):
+        raise InputError(f"{name} has shape {arr.shape}; expected {tuple(shape)}.")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} contains NaN or inf; expected finite numbers.")
+    return arr
+
+
+def check_increasing(name: str, value: Any, *, min_size: int = 2) -> np.ndarray:
+    """Return ``value`` as a strictly increasing finite 1-D float array, or raise InputError."""
+    arr = check_vector(name, value, min_size=min_size)
+    steps = np.diff(arr)
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0))
+        raise InputError(
+            f"{name} is not strictly increasing: entry {k} = {arr[k]!r} is followed by "
+            f"{arr[k + 1]!r}; expected strictly increasing values."
+        )
+    return arr
+
+
+def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
+    """Return ``value`` if it is one of ``choices``, or raise InputError listing them."""
+    if not isinstance(value, str) or value not in choices:
+        listed = ", ".join(repr(c) for c in choices)
+        raise InputError(f"{name} = {_describe(value)}; expected one of {listed}.")
+    return value

@@ -1,0 +1,71 @@
+"""Exceptions raised by rcopt.
+
+Every error a user can cause derives from :class:`RcoptError`; the command line turns any of
+them into one line on stderr and exit code 2. Each subclass also derives from the builtin
+exception that fits it (``ValueError`` for bad input, ``RuntimeError`` for a failed solve), so
+code written against the builtins keeps working.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "RcoptError",
+    "InputError",
+    "ProblemFileError",
+    "SolverError",
+    "DivergenceError",
+    "CompilerNotFoundError",
+    "OutputExistsError",
+]
+
+
+class RcoptError(Exception):
+    """Base class of every error rcopt raises on purpose."""
+
+
+class InputError(RcoptError, ValueError):
+    """An argument of a public function has the wrong shape, type or value."""
+
+
+class ProblemFileError(InputError):
+    """A problem file is malformed: the message names the file, key path, value and expectation."""
+
+
+class SolverError(RcoptError, RuntimeError):
+    """A numerical solver (IPOPT, Clarabel, ...) did not succeed.
+
+    Parameters
+    ----------
+    message : str
+        What failed and the likely cause.
+    status : str, optional
+        The solver's own return status (for IPOPT, ``stats()['return_status']``).
+    """
+
+    def __init__(self, message: str, *, status: str | None = None) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class DivergenceError(RcoptError, RuntimeError):
+    """The learning iteration grew past its divergence bound.
+
+    Parameters
+    ----------
+    message : str
+        Which trial diverged, by how much, and which gains are involved.
+    trial : int
+        The trial index ``i`` (1-based) at which the guard tripped.
+    """
+
+    def __init__(self, message: str, *, trial: int) -> None:
+        super().__init__(message)
+        self.trial = trial
+
+
+class CompilerNotFoundError(RcoptError, RuntimeError):
+    """No C compiler could be found where one is required."""
+
+
+class OutputExistsError(RcoptError, FileExistsError):
+    """An output folder exists and is not empty, and overwriting was not allowed."""
