@@ -1,0 +1,31 @@
+"""rcopt: design, verify and deploy repetitive (iterative learning) control of robot manipulators.
+
+rcopt implements, corrects and extends Wang et al. (2021), *Repetitive Control Scheme of Robotic
+Manipulators Based on Improved B-Spline Function* ([1] in the docstrings), following the working
+formulation in the project's ERRATA.
+"""
+
+from __future__ import annotations
+
+from rcopt.errors import (
+    CompilerNotFoundError,
+    DivergenceError,
+    InputError,
+    OutputExistsError,
+    ProblemFileError,
+    RcoptError,
+    SolverError,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "__version__",
+    "RcoptError",
+    "InputError",
+    "ProblemFileError",
+    "SolverError",
+    "DivergenceError",
+    "CompilerNotFoundError",
+    "OutputExistsError",
+]

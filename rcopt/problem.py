@@ -1,0 +1,852 @@
+"""Problem files: TOML -> frozen, validated spec dataclasses.
+
+A problem file describes one task end to end: the controller's nominal robot model, the true
+plant it runs against, the base motion, the task path, and the settings of the controller,
+observer, learning law, simulation and reference design. :func:`load_problem` parses it with
+:mod:`tomllib` and validates every key; an error names the file, the key path, the value
+received and what was expected::
+
+    problems/painting.toml: [ilc].Delta_s = -0.01; expected a time shift >= 0 s.
+
+Unknown keys (typos) are errors too. Every field below carries its unit and meaning in its
+docstring and in ``metadata``; docs/problem-format.md is the reference for users, and a test
+keeps it in step with this module.
+
+Per-joint values accept a list with one entry per joint, or one number for all joints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rcopt.dynamics import ArmParameters
+from rcopt.errors import ProblemFileError
+from rcopt.friction import JointFriction
+
+__all__ = [
+    "TaskSpec",
+    "FrictionSpec",
+    "RobotSpec",
+    "DisturbanceSpec",
+    "PlantSpec",
+    "BaseSpec",
+    "PathSpec",
+    "JointPathSpec",
+    "TrajectorySpec",
+    "ControllerSpec",
+    "ObserverSpec",
+    "IlcSpec",
+    "SimulationSpec",
+    "DesignWeightsSpec",
+    "DesignLimitsSpec",
+    "DesignSpec",
+    "ProblemSpec",
+    "load_problem",
+    "problems_dir",
+    "list_problems",
+    "resolve_task",
+    "SPLINE_METHODS",
+    "PLACEMENTS",
+]
+
+#: Reference-spline methods a problem may ask for.
+SPLINE_METHODS = ("cubic", "improved", "quintic", "rational")
+#: Control-point placement modes of the reference design.
+PLACEMENTS = ("uniform", "nonuniform", "optimized")
+
+# --------------------------------------------------------------------------------------------
+# Field declarations. ``kind`` drives the parser; ``unit`` and the docstring feed the docs.
+#   float, float+, float0+      a number (any, > 0, >= 0)
+#   int+                        a whole number > 0
+#   str, bool
+#   choice                      one of ``choices``
+#   joint, joint+, joint0+      per-joint vector (number broadcast to all joints)
+#   points2                     list of [x, y] pairs, shape (m, 2)
+#   matrix_joint                list of per-joint vectors, shape (m, n_joints)
+#   vector+ / vector0+          a list of numbers of free length (> 0 / >= 0)
+#   int_list                    a list of whole numbers
+#   choice_list                 a list of entries of ``choices``
+#   section                     a nested table parsed into ``cls``
+# --------------------------------------------------------------------------------------------
+
+
+def _f(kind: str, unit: str, doc: str, default: Any = dataclasses.MISSING, **extra: Any) -> Any:
+    meta = {"kind": kind, "unit": unit, "doc": doc, **extra}
+    if default is dataclasses.MISSING:
+        return field(metadata=meta)
+    if isinstance(default, list | dict):
+        raise TypeError("mutable default")  # pragma: no cover - developer error
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TaskSpec:
+    """``[task]``: what the task is."""
+
+    name: str = _f("str", "-", "Short name of the task, used in output folder names.")
+    description: str = _f("str", "-", "One line saying what the task is (shown by `rcopt tasks`).")
+
+
+@dataclass(frozen=True, kw_only=True)
+class FrictionSpec:
+    """``[robot.friction]`` / ``[plant.friction]``: joint friction (Eq. 7 and Table 3 of [1])."""
+
+    coulomb_torque: tuple[float, ...] = _f(
+        "joint0+", "N m", "Coulomb friction torque T_C (alpha_i of Eq. 7).", 0.0
+    )
+    viscous_coefficient: tuple[float, ...] = _f(
+        "joint0+", "N m s/rad", "Viscous friction coefficient b.", 0.0
+    )
+    breakaway_torque: tuple[float, ...] | None = _f(
+        "joint0+",
+        "N m",
+        "Breakaway torque T_brk >= T_C of the Stribeck model (Table 3); omit for plain Coulomb "
+        "plus viscous friction.",
+        None,
+    )
+    breakaway_velocity: tuple[float, ...] = _f(
+        "joint+", "rad/s", "Breakaway velocity omega_brk of the Stribeck model (Table 3).", 0.01
+    )
+    smoothing_velocity: tuple[float, ...] | None = _f(
+        "joint+",
+        "rad/s",
+        "Width of the tanh that replaces sign() in the Coulomb term; default omega_brk/10 with "
+        "a breakaway torque, omega_brk without.",
+        None,
+    )
+
+    def joints(self) -> tuple[JointFriction, ...]:
+        """The per-joint :class:`rcopt.friction.JointFriction` objects."""
+        n = len(self.coulomb_torque)
+        return tuple(
+            JointFriction(
+                coulomb_torque=self.coulomb_torque[j],
+                viscous_coefficient=self.viscous_coefficient[j],
+                breakaway_torque=None if self.breakaway_torque is None else self.breakaway_torque[j],
+                breakaway_velocity=self.breakaway_velocity[j],
+                smoothing_velocity=(
+                    None if self.smoothing_velocity is None else self.smoothing_velocity[j]
+                ),
+            )
+            for j in range(n)
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotSpec:
+    """``[robot]``: the controller's nominal model of the arm (Table 1 of [1])."""
+
+    masses: tuple[float, ...] = _f("vector+", "kg", "Link masses m_i; their count is n_joints.")
+    lengths: tuple[float, ...] = _f("joint+", "m", "Link lengths l_i, joint to joint.")
+    com: tuple[float, ...] | None = _f(
+        "joint0+",
+        "m",
+        "Distance lc_i of each link's centre of mass from its joint; default: lengths (point "
+        "masses at the link ends, Eq. 3).",
+        None,
+    )
+    inertias: tuple[float, ...] = _f(
+        "joint0+", "kg m^2", "Centroidal moments of inertia I_i (ERRATA 1b).", 0.0
+    )
+    gravity: float = _f("float", "m/s^2", "Gravitational acceleration g, along -y.", 9.81)
+    friction: FrictionSpec | None = _f(
+        "section", "-", "Friction the controller models (omit for none).", None, cls=FrictionSpec
+    )
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints."""
+        return len(self.masses)
+
+    def parameters(self) -> ArmParameters:
+        """The :class:`rcopt.dynamics.ArmParameters` of this model."""
+        return ArmParameters(
+            masses=self.masses,
+            lengths=self.lengths,
+            com=self.lengths if self.com is None else self.com,
+            inertias=self.inertias,
+            gravity=self.gravity,
+            friction=None if self.friction is None else self.friction.joints(),
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class DisturbanceSpec:
+    """``[plant.disturbance]``: repeating disturbance torque, the same every trial.
+
+    tau_d,j(t) = offset_j + amplitude_j sin(2 pi frequency_hz_j t + phase_rad_j), entering as
+    M qdd + C qd + g + f = tau + tau_d (ERRATA 1, note 8).
+    """
+
+    offset: tuple[float, ...] = _f("joint", "N m", "Constant part of tau_d.", 0.0)
+    amplitude: tuple[float, ...] = _f("joint", "N m", "Amplitude of the sinusoid.", 0.0)
+    frequency_hz: tuple[float, ...] = _f("joint0+", "Hz", "Frequency of the sinusoid.", 0.0)
+    phase_rad: tuple[float, ...] = _f("joint", "rad", "Phase of the sinusoid.", 0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantSpec:
+    """``[plant]``: the true arm the controller runs against. Omitted keys equal ``[robot]``."""
+
+    masses: tuple[float, ...] | None = _f("joint+", "kg", "True link masses.", None)
+    lengths: tuple[float, ...] | None = _f("joint+", "m", "True link lengths.", None)
+    com: tuple[float, ...] | None = _f("joint0+", "m", "True centre-of-mass distances.", None)
+    inertias: tuple[float, ...] | None = _f("joint0+", "kg m^2", "True centroidal inertias.", None)
+    friction: FrictionSpec | None = _f(
+        "section", "-", "True joint friction (default: the robot's).", None, cls=FrictionSpec
+    )
+    disturbance: DisturbanceSpec | None = _f(
+        "section", "-", "Repeating disturbance torque (default: none).", None, cls=DisturbanceSpec
+    )
+    noise_torque_std: tuple[float, ...] = _f(
+        "joint0+",
+        "N m",
+        "Standard deviation of a non-repeating white torque noise, new every trial "
+        "(held over each sample).",
+        0.0,
+    )
+    seed: int = _f("int0+", "-", "Seed of the noise generator.", 0)
+
+    def parameters(self, robot: RobotSpec) -> ArmParameters:
+        """The true :class:`rcopt.dynamics.ArmParameters`, falling back on ``robot``."""
+        lengths = robot.lengths if self.lengths is None else self.lengths
+        com = self.com if self.com is not None else (
+            robot.com if robot.com is not None else lengths
+        )
+        friction = self.friction if self.friction is not None else robot.friction
+        return ArmParameters(
+            masses=robot.masses if self.masses is None else self.masses,
+            lengths=lengths,
+            com=com,
+            inertias=robot.inertias if self.inertias is None else self.inertias,
+            gravity=robot.gravity,
+            friction=None if friction is None else friction.joints(),
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class BaseSpec:
+    """``[base]``: base vibration acting on the plant (ERRATA 1c).
+
+    theta0(t) = pitch_amplitude_rad sin(2 pi pitch_frequency_hz t) and
+    z_b''(t) = heave_amplitude_m_s2 sin(2 pi heave_frequency_hz t).
+    """
+
+    pitch_amplitude_rad: float = _f("float0+", "rad", "Amplitude of the base pitch theta0.", 0.0)
+    pitch_frequency_hz: float = _f("float0+", "Hz", "Frequency of the base pitch.", 0.0)
+    heave_amplitude_m_s2: float = _f(
+        "float0+", "m/s^2", "Amplitude of the base's vertical acceleration z_b''.", 0.0
+    )
+    heave_frequency_hz: float = _f("float0+", "Hz", "Frequency of the vertical vibration.", 0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PathSpec:
+    """``[path]``: the task path in task space, split into the three parts of [1], Section 5."""
+
+    waypoints: tuple[tuple[float, float], ...] = _f(
+        "points2", "m", "Task-space (x, y) waypoints of the tool tip, in order."
+    )
+    parts: tuple[int, ...] = _f(
+        "int_list",
+        "-",
+        "Two waypoint indices (0-based) where the process part starts and ends: approach is "
+        "waypoints[0..parts[0]], process waypoints[parts[0]..parts[1]], retract the rest.",
+        length=2,
+    )
+    durations_s: tuple[float, ...] = _f(
+        "vector+", "s", "Time spent in approach, process and retract.", length=3
+    )
+    elbow: str = _f(
+        "choice", "-", "Inverse-kinematics branch of a two-link arm.", "down", choices=("up", "down")
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class JointPathSpec:
+    """``[joint_path]``: a reference given directly in joint space (instead of ``[path]``)."""
+
+    waypoints_rad: tuple[tuple[float, ...], ...] = _f(
+        "matrix_joint", "rad", "Joint-space waypoints, one row per waypoint."
+    )
+    segment_durations_s: tuple[float, ...] = _f(
+        "vector+", "s", "Duration of each move between consecutive waypoints."
+    )
+    profile: str = _f(
+        "choice",
+        "-",
+        "Shape of each move: 'rest_to_rest' is the quintic s = 10u^3 - 15u^4 + 6u^5, starting "
+        "and ending at rest.",
+        "rest_to_rest",
+        choices=("rest_to_rest",),
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrajectorySpec:
+    """``[trajectory]``: which reference splines to build and how to place their control points."""
+
+    methods: tuple[str, ...] = _f(
+        "choice_list",
+        "-",
+        "Spline methods to design and compare.",
+        ("cubic", "improved", "quintic"),
+        choices=SPLINE_METHODS,
+    )
+    placement: str = _f(
+        "choice", "-", "Control-point placement over the three parts.", "nonuniform",
+        choices=PLACEMENTS,
+    )
+    control_points: tuple[int, ...] = _f(
+        "int_list", "-", "Number of control points in approach, process and retract.",
+        (4, 12, 4), length=3, minimum=1,
+    )
+    importance: tuple[float, ...] = _f(
+        "vector+", "-", "Importance weight of approach, process and retract (nonuniform "
+        "placement and the path-error weight).", (1.0, 4.0, 1.0), length=3,
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerSpec:
+    """``[controller]``: computed-torque feedback on the nominal model (ERRATA 2)."""
+
+    Kp: tuple[float, ...] = _f("joint+", "1/s^2", "Position gain of e'' + Kd e' + Kp e = 0.")
+    Kd: tuple[float, ...] = _f("joint+", "1/s", "Velocity gain.")
+    torque_limit: tuple[float, ...] | None = _f(
+        "joint+", "N m", "Actuator saturation |tau_j| <= limit (omit for none).", None
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class ObserverSpec:
+    """``[observer]``: nonlinear disturbance observer (ERRATA 2)."""
+
+    enabled: bool = _f("bool", "-", "Use the observer (false: tau_hat = 0).", True)
+    form: str = _f(
+        "choice",
+        "-",
+        "'A': the paper's Eq. 9 repaired, d/dt tau_hat = K (tau_d - tau_hat); 'B': Chen et al. "
+        "(2000), tau_hat = z + Y qd with L = Y M^-1(q).",
+        "A",
+        choices=("A", "B"),
+    )
+    gain: tuple[float, ...] = _f(
+        "joint+",
+        "1/s (A), kg m^2/s per kg m^2 (B)",
+        "Form A: the diagonal of K. Form B: the diagonal of Y = X^-1 in ERRATA's notation "
+        "(L = Y M^-1, p = Y qd).",
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class IlcSpec:
+    """``[ilc]``: the anticipatory PD-type learning law (ERRATA 3)."""
+
+    form: str = _f(
+        "choice",
+        "-",
+        "'scaled': u_l = M(q_r) w with w updated by the gains (kp in 1/s^2, kd in 1/s); "
+        "'torque': u_l updated directly (kp in N m/rad, kd in N m s/rad).",
+        "scaled",
+        choices=("scaled", "torque"),
+    )
+    kp: tuple[float, ...] = _f("joint0+", "1/s^2 or N m/rad", "Learning gain on e(t + Delta).")
+    kd: tuple[float, ...] = _f("joint0+", "1/s or N m s/rad", "Learning gain on e'(t + Delta).")
+    Delta_s: float = _f("float0+", "s", "Anticipation time shift Delta.", 0.001)
+    q_filter_cutoff_hz: float | None = _f(
+        "float+", "Hz", "Cutoff of the zero-phase low-pass Q-filter (omit for none).", None
+    )
+    iterations: int = _f("int+", "-", "Number of trials to run.", 80)
+    divergence_factor: float = _f(
+        "float+",
+        "-",
+        "Stop when a trial's RMS error exceeds this multiple of the first trial's.",
+        100.0,
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationSpec:
+    """``[simulation]``: the closed-loop trial rollout."""
+
+    sample_time_s: float = _f(
+        "float+", "s", "RK4 step h, also the controller's and learning law's sample time.", 0.001
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class DesignWeightsSpec:
+    """``[design.weights]``: objective weights of the reference design NLP."""
+
+    path_error: float = _f("float0+", "1/m^2", "Weight of the process part's path error.", 1.0)
+    jerk: float = _f("float0+", "s^5/rad^2", "Weight of the integrated squared jerk.", 1e-4)
+    duration: float = _f("float0+", "1/s", "Weight of the total duration (when free).", 0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DesignLimitsSpec:
+    """``[design.limits]``: limits the designed reference must respect (omit a key: no limit)."""
+
+    position_min_rad: tuple[float, ...] | None = _f("joint", "rad", "Lower joint limits.", None)
+    position_max_rad: tuple[float, ...] | None = _f("joint", "rad", "Upper joint limits.", None)
+    velocity_rad_s: tuple[float, ...] | None = _f("joint+", "rad/s", "|qd_j| limits.", None)
+    acceleration_rad_s2: tuple[float, ...] | None = _f("joint+", "rad/s^2", "|qdd_j| limits.", None)
+    torque_Nm: tuple[float, ...] | None = _f(
+        "joint+", "N m", "|tau_j| limits on the nominal inverse dynamics with gravity.", None
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class DesignSpec:
+    """``[design]``: the control-point placement NLP (IPOPT)."""
+
+    free_duration: bool = _f("bool", "-", "Let IPOPT change the total duration.", False)
+    waypoint_tolerance_m: float = _f(
+        "float0+", "m", "Allowed distance from the process waypoints (0: met exactly).", 0.0
+    )
+    weights: DesignWeightsSpec = _f(
+        "section", "-", "Objective weights.", None, cls=DesignWeightsSpec, always=True
+    )
+    limits: DesignLimitsSpec = _f(
+        "section", "-", "Limits of the reference.", None, cls=DesignLimitsSpec, always=True
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProblemSpec:
+    """A whole problem file. Build it with :func:`load_problem`."""
+
+    source: Path = field(metadata={"kind": "internal"})
+    """The file it was read from."""
+    task: TaskSpec = _f("section", "-", "What the task is.", cls=TaskSpec, required=True)
+    robot: RobotSpec = _f("section", "-", "Nominal model.", cls=RobotSpec, required=True)
+    plant: PlantSpec = _f("section", "-", "True plant.", None, cls=PlantSpec, always=True)
+    base: BaseSpec = _f("section", "-", "Base vibration.", None, cls=BaseSpec, always=True)
+    path: PathSpec | None = _f("section", "-", "Task-space path.", None, cls=PathSpec)
+    joint_path: JointPathSpec | None = _f(
+        "section", "-", "Joint-space reference.", None, cls=JointPathSpec
+    )
+    trajectory: TrajectorySpec = _f(
+        "section", "-", "Reference splines.", None, cls=TrajectorySpec, always=True
+    )
+    controller: ControllerSpec = _f(
+        "section", "-", "Feedback.", cls=ControllerSpec, required=True
+    )
+    observer: ObserverSpec = _f(
+        "section", "-", "Disturbance observer.", cls=ObserverSpec, required=True
+    )
+    ilc: IlcSpec = _f("section", "-", "Learning law.", cls=IlcSpec, required=True)
+    simulation: SimulationSpec = _f(
+        "section", "-", "Trial rollout.", None, cls=SimulationSpec, always=True
+    )
+    design: DesignSpec = _f("section", "-", "Reference design.", None, cls=DesignSpec, always=True)
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints."""
+        return self.robot.n_joints
+
+    @property
+    def duration_s(self) -> float:
+        """Duration T of one trial, s."""
+        if self.path is not None:
+            return float(sum(self.path.durations_s))
+        assert self.joint_path is not None
+        return float(sum(self.joint_path.segment_durations_s))
+
+
+# --------------------------------------------------------------------------------------------
+# Parser
+# --------------------------------------------------------------------------------------------
+
+
+class _Ctx:
+    def __init__(self, source: Path, n_joints: int | None) -> None:
+        self.source = source
+        self.n = n_joints
+
+    def fail(self, key: str, value: Any, expected: str) -> ProblemFileError:
+        text = repr(value)
+        if len(text) > 80:
+            text = text[:77] + "..."
+        return ProblemFileError(f"{self.source}: {key} = {text}; expected {expected}.")
+
+
+def _key(section: str, name: str) -> str:
+    return f"[{section}].{name}"
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def _number(ctx: _Ctx, key: str, x: Any, sign: str, what: str = "a number") -> float:
+    if not _is_number(x) or not math.isfinite(float(x)):
+        raise ctx.fail(key, x, f"{what}")
+    v = float(x)
+    if sign == "+" and not v > 0:
+        raise ctx.fail(key, x, f"{what} > 0")
+    if sign == "0+" and not v >= 0:
+        raise ctx.fail(key, x, f"{what} >= 0")
+    return v
+
+
+_SIGN_WORDS = {"": "a number", "+": "a positive number", "0+": "a number >= 0"}
+
+
+def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str) -> Any:
+    kind: str = meta["kind"]
+    unit_txt = "" if unit in ("-", "") else f" in {unit}"
+    if kind.startswith("float"):
+        sign = kind[len("float"):]
+        return _number(ctx, key, raw, sign, _SIGN_WORDS[sign] + unit_txt)
+    if kind in ("int+", "int0+"):
+        if not isinstance(raw, int) or isinstance(raw, bool):
+            raise ctx.fail(key, raw, "a whole number")
+        if kind == "int+" and raw < 1:
+            raise ctx.fail(key, raw, "a whole number >= 1")
+        if kind == "int0+" and raw < 0:
+            raise ctx.fail(key, raw, "a whole number >= 0")
+        return int(raw)
+    if kind == "str":
+        if not isinstance(raw, str) or not raw.strip():
+            raise ctx.fail(key, raw, "a non-empty string")
+        return raw
+    if kind == "bool":
+        if not isinstance(raw, bool):
+            raise ctx.fail(key, raw, "true or false")
+        return raw
+    if kind == "choice":
+        choices = meta["choices"]
+        if raw not in choices:
+            raise ctx.fail(key, raw, "one of " + ", ".join(repr(c) for c in choices))
+        return raw
+    if kind == "choice_list":
+        choices = meta["choices"]
+        if not isinstance(raw, list) or not raw:
+            raise ctx.fail(key, raw, "a non-empty list of " + ", ".join(repr(c) for c in choices))
+        for item in raw:
+            if item not in choices:
+                raise ctx.fail(key, raw, "entries from " + ", ".join(repr(c) for c in choices))
+        if len(set(raw)) != len(raw):
+            raise ctx.fail(key, raw, "a list without repeated entries")
+        return tuple(raw)
+    if kind.startswith("joint"):
+        sign = kind[len("joint"):]
+        n = ctx.n
+        assert n is not None
+        words = _SIGN_WORDS[sign].replace("a number", "numbers").replace("a positive", "positive")
+        expected = f"{n} {words}{unit_txt} (one per joint) or one number for all joints"
+        if _is_number(raw):
+            return tuple([_number(ctx, key, raw, sign, expected)] * n)
+        if not isinstance(raw, list) or len(raw) != n:
+            raise ctx.fail(key, raw, expected)
+        return tuple(_number(ctx, key, x, sign, expected) for x in raw)
+    if kind.startswith("vector"):
+        sign = kind[len("vector"):]
+        length = meta.get("length")
+        count = f"{length} " if length else "a list of "
+        words = _SIGN_WORDS[sign].replace("a number", "numbers").replace("a positive", "positive")
+        expected = f"{count}{words}{unit_txt}"
+        if not isinstance(raw, list) or not raw or (length and len(raw) != length):
+            raise ctx.fail(key, raw, expected)
+        return tuple(_number(ctx, key, x, sign, expected) for x in raw)
+    if kind == "int_list":
+        length = meta.get("length")
+        minimum = meta.get("minimum", 0)
+        expected = f"{length} whole numbers >= {minimum}"
+        if not isinstance(raw, list) or (length and len(raw) != length):
+            raise ctx.fail(key, raw, expected)
+        for x in raw:
+            if not isinstance(x, int) or isinstance(x, bool) or x < minimum:
+                raise ctx.fail(key, raw, expected)
+        return tuple(int(x) for x in raw)
+    if kind == "points2":
+        expected = "a list of at least 2 [x, y] pairs in m"
+        if not isinstance(raw, list) or len(raw) < 2:
+            raise ctx.fail(key, raw, expected)
+        pts = []
+        for p in raw:
+            if not isinstance(p, list) or len(p) != 2 or not all(_is_number(c) for c in p):
+                raise ctx.fail(key, p, "an [x, y] pair of numbers in m")
+            pts.append((float(p[0]), float(p[1])))
+        return tuple(pts)
+    if kind == "matrix_joint":
+        n = ctx.n
+        expected = f"a list of at least 2 rows of {n} numbers in rad (one per joint)"
+        if not isinstance(raw, list) or len(raw) < 2:
+            raise ctx.fail(key, raw, expected)
+        rows = []
+        for r in raw:
+            if not isinstance(r, list) or len(r) != n or not all(_is_number(c) for c in r):
+                raise ctx.fail(key, r, f"a row of {n} numbers in rad (one per joint)")
+            rows.append(tuple(float(c) for c in r))
+        return tuple(rows)
+    raise AssertionError(f"unknown field kind {kind}")  # pragma: no cover
+
+
+def _parse_section(ctx: _Ctx, cls: type, table: Any, name: str) -> Any:
+    if not isinstance(table, dict):
+        raise ctx.fail(f"[{name}]", table, "a table (section)")
+    known = {f.name: f for f in dataclasses.fields(cls) if f.metadata.get("kind") != "internal"}
+    for k in table:
+        if k not in known:
+            hint = ", ".join(sorted(known))
+            raise ctx.fail(
+                _key(name, k), table[k], f"no such key; [{name}] takes: {hint}"
+            )
+    values: dict[str, Any] = {}
+    for fname, f in known.items():
+        meta = f.metadata
+        key = _key(name, fname)
+        if meta["kind"] == "section":
+            sub = f"{name}.{fname}"
+            if fname in table:
+                values[fname] = _parse_section(ctx, meta["cls"], table[fname], sub)
+            elif meta.get("always"):
+                values[fname] = _parse_section(ctx, meta["cls"], {}, sub)
+            elif meta.get("required"):
+                raise ctx.fail(f"[{sub}]", None, "a section (it is required)")
+            continue
+        if fname not in table:
+            if f.default is dataclasses.MISSING:
+                raise ProblemFileError(
+                    f"{ctx.source}: {key} is missing; expected {meta['doc'].rstrip('.')}"
+                    f" ({meta['unit']})."
+                )
+            default = f.default
+            if default is not None and meta["kind"].startswith("joint"):
+                default = tuple([float(default)] * (ctx.n or 0))
+            values[fname] = default
+            continue
+        values[fname] = _parse_value(ctx, key, table[fname], meta, meta["unit"])
+    return cls(**values)
+
+
+def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
+    """Cross-key checks that no single key can express."""
+    for label, fr in (("robot.friction", spec.robot.friction), ("plant.friction", spec.plant.friction)):
+        if fr is not None and fr.breakaway_torque is not None:
+            for j, (brk, c) in enumerate(zip(fr.breakaway_torque, fr.coulomb_torque, strict=True)):
+                if brk < c:
+                    raise ctx.fail(
+                        _key(label, "breakaway_torque"),
+                        list(fr.breakaway_torque),
+                        f"breakaway torque >= coulomb_torque for every joint (joint {j + 1}: "
+                        f"{brk} < {c})",
+                    )
+    for label, masses, com, inertias in (
+        ("robot", spec.robot.masses, spec.robot.com or spec.robot.lengths, spec.robot.inertias),
+    ):
+        for j in range(len(masses)):
+            if masses[j] * com[j] ** 2 + inertias[j] <= 0:
+                raise ctx.fail(
+                    _key(label, "com"),
+                    list(com),
+                    f"link {j + 1} to have inertia about its joint (m lc^2 + I > 0)",
+                )
+    if (spec.path is None) == (spec.joint_path is None):
+        raise ProblemFileError(
+            f"{ctx.source}: [path] and [joint_path] = "
+            f"{'both given' if spec.path else 'both missing'}; expected exactly one of them "
+            "(a task-space path or a joint-space reference)."
+        )
+    if spec.path is not None:
+        a, b = spec.path.parts
+        m = len(spec.path.waypoints)
+        if not 0 < a < b < m - 1:
+            raise ctx.fail(
+                "[path].parts",
+                [a, b],
+                f"two indices 0 < start < end < {m - 1} (the last waypoint index), so that "
+                "each of the three parts has at least one move",
+            )
+        if spec.n_joints != 2 and spec.path.elbow is not None:
+            pass  # elbow only matters for the analytic two-link inverse kinematics
+    if spec.joint_path is not None:
+        m = len(spec.joint_path.waypoints_rad)
+        if len(spec.joint_path.segment_durations_s) != m - 1:
+            raise ctx.fail(
+                "[joint_path].segment_durations_s",
+                list(spec.joint_path.segment_durations_s),
+                f"{m - 1} durations (one per move between the {m} waypoints)",
+            )
+    h = spec.simulation.sample_time_s
+    if spec.duration_s < 10 * h:
+        raise ctx.fail(
+            "[simulation].sample_time_s",
+            h,
+            f"a step much shorter than the trial's duration {spec.duration_s} s",
+        )
+    if spec.ilc.Delta_s > 0.5 * spec.duration_s:
+        raise ctx.fail(
+            "[ilc].Delta_s", spec.ilc.Delta_s, f"a time shift below half the trial ({spec.duration_s} s)"
+        )
+    if spec.ilc.q_filter_cutoff_hz is not None and spec.ilc.q_filter_cutoff_hz >= 0.5 / h:
+        raise ctx.fail(
+            "[ilc].q_filter_cutoff_hz",
+            spec.ilc.q_filter_cutoff_hz,
+            f"a cutoff below the Nyquist frequency {0.5 / h:g} Hz",
+        )
+    if spec.base.pitch_amplitude_rad > 0 and spec.base.pitch_frequency_hz == 0:
+        raise ctx.fail(
+            "[base].pitch_frequency_hz", 0.0, "a frequency > 0 when pitch_amplitude_rad > 0"
+        )
+    if spec.base.heave_amplitude_m_s2 > 0 and spec.base.heave_frequency_hz == 0:
+        raise ctx.fail(
+            "[base].heave_frequency_hz", 0.0, "a frequency > 0 when heave_amplitude_m_s2 > 0"
+        )
+    lim = spec.design.limits
+    if lim.position_min_rad is not None and lim.position_max_rad is not None:
+        if any(lo >= hi for lo, hi in zip(lim.position_min_rad, lim.position_max_rad, strict=True)):
+            raise ctx.fail(
+                "[design.limits].position_max_rad",
+                list(lim.position_max_rad),
+                f"values above position_min_rad = {list(lim.position_min_rad)}",
+            )
+
+
+def load_problem(path: str | Path) -> ProblemSpec:
+    """Read and validate a problem file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A TOML file (see docs/problem-format.md).
+
+    Returns
+    -------
+    ProblemSpec
+        The frozen, validated specification.
+
+    Raises
+    ------
+    ProblemFileError
+        If the file cannot be read, is not valid TOML, or any key is missing, unknown, of the
+        wrong type or out of range. The message names the file, key, value and expectation.
+
+    Examples
+    --------
+    >>> spec = load_problem(problems_dir() / "painting.toml")
+    >>> spec.robot.masses
+    (5.0, 3.0)
+    """
+    source = Path(path)
+    try:
+        text = source.read_text(encoding="utf-8")
+    except FileNotFoundError as err:
+        raise ProblemFileError(f"{source}: no such file; expected a TOML problem file.") from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise ProblemFileError(f"{source}: cannot be read ({err}); expected a TOML file.") from err
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ProblemFileError(f"{source}: not valid TOML: {err}.") from err
+
+    ctx = _Ctx(source, None)
+    top = {f.name: f for f in dataclasses.fields(ProblemSpec) if f.metadata["kind"] != "internal"}
+    for k in data:
+        if k not in top:
+            raise ctx.fail(
+                f"[{k}]", "..." if isinstance(data[k], dict) else data[k],
+                "no such section; a problem file has " + ", ".join(f"[{t}]" for t in top),
+            )
+    robot = data.get("robot")
+    if robot is None:
+        raise ctx.fail("[robot]", None, "a section (it is required)")
+    if not isinstance(robot, dict):
+        raise ctx.fail("[robot]", robot, "a table (section)")
+    masses = robot.get("masses")
+    if masses is None:
+        raise ProblemFileError(
+            f"{source}: [robot].masses is missing; expected the link masses in kg, one per joint."
+        )
+    ctx.n = len(_parse_value(ctx, "[robot].masses", masses, {"kind": "vector+"}, "kg"))
+    values: dict[str, Any] = {"source": source}
+    for name, f in top.items():
+        meta = f.metadata
+        if name in data:
+            values[name] = _parse_section(ctx, meta["cls"], data[name], name)
+        elif meta.get("always"):
+            values[name] = _parse_section(ctx, meta["cls"], {}, name)
+        elif meta.get("required"):
+            raise ctx.fail(f"[{name}]", None, "a section (it is required)")
+        else:
+            values[name] = None
+    spec = ProblemSpec(**values)
+    _check_consistency(ctx, spec)
+    return spec
+
+
+def problems_dir() -> Path:
+    """The folder of the problem files that ship with rcopt (``problems/`` in the project)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here.parent / "problems", here / "problems"):
+        if candidate.is_dir():
+            return candidate
+    return here.parent / "problems"
+
+
+def list_problems() -> list[tuple[str, Path]]:
+    """Names and paths of the shipped problem files, sorted by name."""
+    d = problems_dir()
+    return sorted((p.stem, p) for p in d.glob("*.toml"))
+
+
+def resolve_task(task: str) -> Path:
+    """Turn ``--task NAME|PATH`` into a file path.
+
+    A value naming an existing file, or ending in ``.toml``, is a path; anything else is the name
+    of a file under :func:`problems_dir`.
+    """
+    p = Path(task)
+    if p.suffix == ".toml" or p.exists() or "/" in task:
+        return p
+    candidate = problems_dir() / f"{task}.toml"
+    if not candidate.exists():
+        names = ", ".join(name for name, _ in list_problems()) or "none"
+        raise ProblemFileError(
+            f"--task {task!r}: no problem file {candidate}; expected a path to a TOML file or "
+            f"one of the shipped tasks: {names}."
+        )
+    return candidate
+
+
+def field_table(cls: type) -> list[tuple[str, str, str, Any]]:
+    """(key, unit, meaning, default) rows of a spec class, for documentation and its test."""
+    rows = []
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        if meta.get("kind") in (None, "internal", "section"):
+            continue
+        default = "required" if f.default is dataclasses.MISSING else f.default
+        rows.append((f.name, meta["unit"], meta["doc"], default))
+    return rows
+
+
+def section_classes() -> dict[str, type]:
+    """Every section of a problem file and its spec class, nested sections dotted."""
+    out: dict[str, type] = {}
+
+    def walk(prefix: str, cls: type) -> None:
+        for f in dataclasses.fields(cls):
+            if f.metadata.get("kind") == "section":
+                name = f"{prefix}.{f.name}" if prefix else f.name
+                out[name] = f.metadata["cls"]
+                walk(name, f.metadata["cls"])
+
+    walk("", ProblemSpec)
+    return out
+
+
+def as_array(values: tuple[float, ...] | None) -> np.ndarray | None:
+    """A per-joint tuple as a float array (None stays None)."""
+    return None if values is None else np.asarray(values, dtype=float)
