@@ -52,6 +52,7 @@ __all__ = [
     "problems_dir",
     "list_problems",
     "resolve_task",
+    "summarize",
     "SPLINE_METHODS",
     "PLACEMENTS",
 ]
@@ -850,3 +851,98 @@ def section_classes() -> dict[str, type]:
 def as_array(values: tuple[float, ...] | None) -> np.ndarray | None:
     """A per-joint tuple as a float array (None stays None)."""
     return None if values is None else np.asarray(values, dtype=float)
+
+
+def _fmt(values: tuple[float, ...] | None, unit: str = "") -> str:
+    if values is None:
+        return "none"
+    body = ", ".join(f"{v:g}" for v in values)
+    return f"[{body}]" + (f" {unit}" if unit else "")
+
+
+def summarize(spec: ProblemSpec) -> str:
+    """A human-readable, multi-line summary of a validated problem (``rcopt check``)."""
+    r, p = spec.robot, spec.plant
+    true = p.parameters(r)
+    h = spec.simulation.sample_time_s
+    n_samples = int(round(spec.duration_s / h)) + 1
+    lines = [
+        f"{spec.source}: valid",
+        f"task        {spec.task.name}: {spec.task.description}",
+        f"robot       {r.n_joints} joints; masses {_fmt(r.masses, 'kg')}, lengths "
+        f"{_fmt(r.lengths, 'm')}, com {_fmt(r.com or r.lengths, 'm')}, inertias "
+        f"{_fmt(r.inertias, 'kg m^2')}, g = {r.gravity:g} m/s^2",
+        f"            modelled friction: {'none' if r.friction is None else 'yes'}",
+    ]
+    diffs = [
+        name
+        for name in ("masses", "lengths", "com", "inertias")
+        if getattr(true, name) != getattr(r.parameters(), name)
+    ]
+    plant = f"true {', '.join(f'{d} {_fmt(getattr(true, d))}' for d in diffs)}" if diffs else (
+        "same parameters as the model"
+    )
+    lines.append(f"plant       {plant}")
+    if true.friction is not None:
+        kinds = [
+            "Stribeck" if jf.breakaway_torque is not None else "Coulomb+viscous"
+            for jf in true.friction
+        ]
+        lines.append(f"            friction: {', '.join(kinds)} (per joint)")
+    if p.disturbance is not None:
+        d = p.disturbance
+        lines.append(
+            f"            tau_d = {_fmt(d.offset)} + {_fmt(d.amplitude)} sin(2 pi "
+            f"{_fmt(d.frequency_hz)} Hz t + {_fmt(d.phase_rad)}) N m"
+        )
+    if any(p.noise_torque_std):
+        lines.append(f"            torque noise std {_fmt(p.noise_torque_std, 'N m')}")
+    b = spec.base
+    lines.append(
+        f"base        pitch {b.pitch_amplitude_rad:g} rad at {b.pitch_frequency_hz:g} Hz, "
+        f"heave {b.heave_amplitude_m_s2:g} m/s^2 at {b.heave_frequency_hz:g} Hz"
+    )
+    if spec.path is not None:
+        a, e = spec.path.parts
+        m = len(spec.path.waypoints)
+        lines.append(
+            f"path        {m} task-space waypoints; approach 0-{a}, process {a}-{e}, retract "
+            f"{e}-{m - 1}; durations {_fmt(spec.path.durations_s, 's')}; elbow {spec.path.elbow}"
+        )
+    else:
+        jp = spec.joint_path
+        assert jp is not None
+        lines.append(
+            f"joint path  {len(jp.waypoints_rad)} joint-space waypoints, {jp.profile} moves of "
+            f"{_fmt(jp.segment_durations_s, 's')}"
+        )
+    t = spec.trajectory
+    lines.append(
+        f"trajectory  methods {', '.join(t.methods)}; placement {t.placement}; control points "
+        f"{list(t.control_points)}; importance {_fmt(t.importance)}"
+    )
+    c = spec.controller
+    lines.append(
+        f"controller  computed torque, Kp {_fmt(c.Kp, '1/s^2')}, Kd {_fmt(c.Kd, '1/s')}, "
+        f"torque limit {_fmt(c.torque_limit, 'N m')}"
+    )
+    o = spec.observer
+    lines.append(
+        f"observer    {'form ' + o.form + ', gain ' + _fmt(o.gain) if o.enabled else 'off'}"
+    )
+    il = spec.ilc
+    delta = int(round(il.Delta_s / h))
+    qf = "none" if il.q_filter_cutoff_hz is None else f"{il.q_filter_cutoff_hz:g} Hz"
+    lines.append(
+        f"ilc         {il.form} form, kp {_fmt(il.kp)}, kd {_fmt(il.kd)}, Delta {il.Delta_s:g} s "
+        f"({delta} sample{'s' if delta != 1 else ''}), Q-filter {qf}, {il.iterations} trials"
+    )
+    lines.append(
+        f"simulation  RK4, h = {h:g} s, T = {spec.duration_s:g} s, {n_samples} samples per trial"
+    )
+    lim = spec.design.limits
+    lines.append(
+        f"design      velocity {_fmt(lim.velocity_rad_s, 'rad/s')}, acceleration "
+        f"{_fmt(lim.acceleration_rad_s2, 'rad/s^2')}, torque {_fmt(lim.torque_Nm, 'N m')}"
+    )
+    return "\n".join(lines)

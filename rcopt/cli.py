@@ -1,0 +1,108 @@
+"""The ``rcopt`` command line.
+
+Thin by design: each subcommand parses its arguments, calls the library, prints, and returns an
+exit code. Any :class:`rcopt.errors.RcoptError` becomes one line on stderr and exit code 2
+(``--debug`` shows the traceback instead).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from rcopt import __version__
+from rcopt.errors import RcoptError
+
+__all__ = ["main", "build_parser"]
+
+
+def _add_task(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--task",
+        required=True,
+        metavar="NAME|PATH",
+        help="a shipped task name (see `rcopt tasks`) or a path to a TOML problem file",
+    )
+
+
+def _cmd_tasks(args: argparse.Namespace) -> int:
+    from rcopt.problem import list_problems, load_problem
+
+    rows = []
+    for name, path in list_problems():
+        try:
+            desc = load_problem(path).task.description
+        except RcoptError as err:
+            desc = f"(invalid: {err})"
+        rows.append((name, desc))
+    if not rows:
+        print("no problem files found", file=sys.stderr)
+        return 1
+    width = max(len(n) for n, _ in rows)
+    for name, desc in rows:
+        print(f"{name:<{width}}  {desc}")
+    return 0
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from rcopt.problem import load_problem, resolve_task, summarize
+
+    spec = load_problem(resolve_task(args.task))
+    print(summarize(spec))
+    return 0
+
+
+#: Subcommands: name -> (help, argument adder, handler). Later capabilities add theirs here.
+_COMMANDS: dict[
+    str,
+    tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]],
+] = {
+    "tasks": ("list the shipped problem files", lambda p: None, _cmd_tasks),
+    "check": ("load and validate a problem file and print a summary", _add_task, _cmd_check),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``rcopt`` with every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="rcopt",
+        description=(
+            "Design, verify and deploy repetitive (iterative learning) control of robot "
+            "manipulators."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"rcopt {__version__}")
+    parser.add_argument(
+        "--debug", action="store_true", help="show the full traceback of an error"
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (help_text, add_args, handler) in _COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text[0].upper() + help_text[1:] + ".")
+        add_args(p)
+        p.set_defaults(handler=handler)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``rcopt`` with ``argv`` (default: ``sys.argv[1:]``) and return the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "handler", None) is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args.handler(args))
+    except RcoptError as err:
+        if args.debug:
+            raise
+        message = " ".join(str(err).split())
+        print(f"rcopt {args.command}: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"rcopt {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
