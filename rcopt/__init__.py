@@ -16,6 +16,15 @@ from rcopt.errors import (
     RcoptError,
     SolverError,
 )
+from rcopt.splines import (
+    SymbolicTrajectory,
+    Trajectory,
+    TrajectoryMetrics,
+    TrajectorySamples,
+    interpolate,
+    interpolate_symbolic,
+    trajectory_metrics,
+)
 
 __version__ = "0.1.0"
 
@@ -28,4 +37,11 @@ __all__ = [
     "DivergenceError",
     "CompilerNotFoundError",
     "OutputExistsError",
+    "interpolate",
+    "interpolate_symbolic",
+    "trajectory_metrics",
+    "Trajectory",
+    "TrajectorySamples",
+    "SymbolicTrajectory",
+    "TrajectoryMetrics",
 ]

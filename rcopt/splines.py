@@ -1302,8 +1302,8 @@ def interpolate_symbolic(
     >>> t = ca.SX.sym("t", 4)
     >>> traj = interpolate_symbolic(t, [0.0, 1.0, 0.5, 0.0], "improved")
     >>> q = traj([0.0, 0.5, 1.0], nu=0)   # (3, 1) expression of t
-    >>> float(ca.Function("f", [t], [q])([0, 1, 2, 3])[1])  # doctest: +ELLIPSIS
-    0.6...
+    >>> round(float(ca.Function("f", [t], [q])([0, 1, 2, 3])[1]), 9)
+    0.35
     """
     method = check_choice("method", method, ("cubic", "improved", "quintic"))
     bc = check_choice("bc", bc, END_CONDITIONS)
