@@ -69,7 +69,9 @@ def check_vector(
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as err:
-        raise InputError(f"{name} = {_describe(value)}; expected a vector of real numbers.") from err
+        raise InputError(
+            f"{name} = {_describe(value)}; expected a vector of real numbers."
+        ) from err
     if arr.ndim == 0:
         arr = arr.reshape(1)
     if arr.ndim != 1:
@@ -92,7 +94,9 @@ def check_matrix(name: str, value: Any, *, shape: tuple[int, int] | None = None)
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as err:
-        raise InputError(f"{name} = {_describe(value)}; expected a matrix of real numbers.") from err
+        raise InputError(
+            f"{name} = {_describe(value)}; expected a matrix of real numbers."
+        ) from err
     if arr.ndim != 2:
         raise InputError(f"{name} has shape {arr.shape}; expected a 2-D matrix.")
     if shape is not None and arr.shape != tuple(shape):

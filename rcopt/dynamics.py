@@ -374,7 +374,5 @@ def _build(p: ArmParameters) -> PlanarArm:
         energy=ca.Function("energy", [q, dq], [T, V_fixed], ["q", "dq"], ["T", "V"]),
         joint_positions=ca.Function("joint_positions", [q], [P], ["q"], ["P"]),
         tip=ca.Function("tip", [q], [joints[-1]], ["q"], ["p"]),
-        tip_jacobian=ca.Function(
-            "tip_jacobian", [q], [ca.jacobian(joints[-1], q)], ["q"], ["J"]
-        ),
+        tip_jacobian=ca.Function("tip_jacobian", [q], [ca.jacobian(joints[-1], q)], ["q"], ["J"]),
     )

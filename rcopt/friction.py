@@ -1,4 +1,4 @@
-"""Joint friction models as CasADi expressions: Coulomb, viscous and Stribeck (breakaway).
+r"""Joint friction models as CasADi expressions: Coulomb, viscous and Stribeck (breakaway).
 
 All models are smooth so that the simulation's fixed-step integrator and the exact Jacobians
 stay well defined at zero velocity: the sign function of Coulomb friction is replaced by
@@ -10,12 +10,13 @@ rotational friction element:
 
 .. math::
 
-    f(\\dot q) = \\sqrt{2e}\\,(T_{brk} - T_C)\\, e^{-(\\dot q/\\omega_{St})^2}\\,\\frac{\\dot q}{\\omega_{St}}
-               + T_C \\tanh\\!\\left(\\frac{\\dot q}{\\omega_{Coul}}\\right) + b\\,\\dot q,
-    \\qquad \\omega_{St} = \\sqrt{2}\\,\\omega_{brk},\\quad \\omega_{Coul} = \\omega_{brk}/10,
+    f(\dot q) = \sqrt{2e}\,(T_{brk} - T_C)\, e^{-(\dot q/\omega_{St})^2}
+               \,\frac{\dot q}{\omega_{St}}
+               + T_C \tanh\!\left(\frac{\dot q}{\omega_{Coul}}\right) + b\,\dot q,
+    \qquad \omega_{St} = \sqrt{2}\,\omega_{brk},\quad \omega_{Coul} = \omega_{brk}/10,
 
-which peaks at :math:`f(\\omega_{brk}) \\approx T_{brk} + b\\,\\omega_{brk}` and tends to Coulomb plus
-viscous friction for :math:`|\\dot q| \\gg \\omega_{brk}`.
+which peaks at :math:`f(\omega_{brk}) \approx T_{brk} + b\,\omega_{brk}` and tends to Coulomb
+plus viscous friction for :math:`|\dot q| \gg \omega_{brk}`.
 
 Differences to [1]: Eq. (7) models Coulomb friction only, with a discontinuous sign; Table 3
 specifies Stribeck and viscous friction, which Eq. (7) cannot represent (ERRATA 1, note 10).
@@ -83,9 +84,7 @@ class JointFriction:
     def is_zero(self) -> bool:
         """True when the joint has no friction at all."""
         return (
-            self.coulomb_torque == 0
-            and self.viscous_coefficient == 0
-            and not self.breakaway_torque
+            self.coulomb_torque == 0 and self.viscous_coefficient == 0 and not self.breakaway_torque
         )
 
 
@@ -171,7 +170,5 @@ def friction_torque(dq: ca.SX, joints: Sequence[JointFriction]) -> ca.SX:
                 )
             )
         else:
-            out.append(
-                coulomb(v, jf.coulomb_torque, jf.width) + viscous(v, jf.viscous_coefficient)
-            )
+            out.append(coulomb(v, jf.coulomb_torque, jf.width) + viscous(v, jf.viscous_coefficient))
     return ca.vertcat(*out)

@@ -6,7 +6,7 @@ observer, learning law, simulation and reference design. :func:`load_problem` pa
 :mod:`tomllib` and validates every key; an error names the file, the key path, the value
 received and what was expected::
 
-    problems/painting.toml: [ilc].Delta_s = -0.01; expected a time shift >= 0 s.
+    problems/painting.toml: [ilc].Delta_s = -0.01; expected a number >= 0 in s.
 
 Unknown keys (typos) are errors too. Every field below carries its unit and meaning in its
 docstring and in ``metadata``; docs/problem-format.md is the reference for users, and a test
@@ -130,7 +130,9 @@ class FrictionSpec:
             JointFriction(
                 coulomb_torque=self.coulomb_torque[j],
                 viscous_coefficient=self.viscous_coefficient[j],
-                breakaway_torque=None if self.breakaway_torque is None else self.breakaway_torque[j],
+                breakaway_torque=None
+                if self.breakaway_torque is None
+                else self.breakaway_torque[j],
                 breakaway_velocity=self.breakaway_velocity[j],
                 smoothing_velocity=(
                     None if self.smoothing_velocity is None else self.smoothing_velocity[j]
@@ -218,8 +220,8 @@ class PlantSpec:
     def parameters(self, robot: RobotSpec) -> ArmParameters:
         """The true :class:`rcopt.dynamics.ArmParameters`, falling back on ``robot``."""
         lengths = robot.lengths if self.lengths is None else self.lengths
-        com = self.com if self.com is not None else (
-            robot.com if robot.com is not None else lengths
+        com = (
+            self.com if self.com is not None else (robot.com if robot.com is not None else lengths)
         )
         friction = self.friction if self.friction is not None else robot.friction
         return ArmParameters(
@@ -266,7 +268,11 @@ class PathSpec:
         "vector+", "s", "Time spent in approach, process and retract.", length=3
     )
     elbow: str = _f(
-        "choice", "-", "Inverse-kinematics branch of a two-link arm.", "down", choices=("up", "down")
+        "choice",
+        "-",
+        "Inverse-kinematics branch of a two-link arm.",
+        "down",
+        choices=("up", "down"),
     )
 
 
@@ -302,16 +308,27 @@ class TrajectorySpec:
         choices=SPLINE_METHODS,
     )
     placement: str = _f(
-        "choice", "-", "Control-point placement over the three parts.", "nonuniform",
+        "choice",
+        "-",
+        "Control-point placement over the three parts.",
+        "nonuniform",
         choices=PLACEMENTS,
     )
     control_points: tuple[int, ...] = _f(
-        "int_list", "-", "Number of control points in approach, process and retract.",
-        (4, 12, 4), length=3, minimum=1,
+        "int_list",
+        "-",
+        "Number of control points in approach, process and retract.",
+        (4, 12, 4),
+        length=3,
+        minimum=1,
     )
     importance: tuple[float, ...] = _f(
-        "vector+", "-", "Importance weight of approach, process and retract (nonuniform "
-        "placement and the path-error weight).", (1.0, 4.0, 1.0), length=3,
+        "vector+",
+        "-",
+        "Importance weight of approach, process and retract (nonuniform "
+        "placement and the path-error weight).",
+        (1.0, 4.0, 1.0),
+        length=3,
     )
 
 
@@ -438,9 +455,7 @@ class ProblemSpec:
     trajectory: TrajectorySpec = _f(
         "section", "-", "Reference splines.", None, cls=TrajectorySpec, always=True
     )
-    controller: ControllerSpec = _f(
-        "section", "-", "Feedback.", cls=ControllerSpec, required=True
-    )
+    controller: ControllerSpec = _f("section", "-", "Feedback.", cls=ControllerSpec, required=True)
     observer: ObserverSpec = _f(
         "section", "-", "Disturbance observer.", cls=ObserverSpec, required=True
     )
@@ -501,13 +516,14 @@ def _number(ctx: _Ctx, key: str, x: Any, sign: str, what: str = "a number") -> f
 
 
 _SIGN_WORDS = {"": "a number", "+": "a positive number", "0+": "a number >= 0"}
+_SIGN_PLURAL = {"": "numbers", "+": "positive numbers", "0+": "numbers >= 0"}
 
 
 def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str) -> Any:
     kind: str = meta["kind"]
     unit_txt = "" if unit in ("-", "") else f" in {unit}"
     if kind.startswith("float"):
-        sign = kind[len("float"):]
+        sign = kind[len("float") :]
         return _number(ctx, key, raw, sign, _SIGN_WORDS[sign] + unit_txt)
     if kind in ("int+", "int0+"):
         if not isinstance(raw, int) or isinstance(raw, bool):
@@ -541,10 +557,10 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
             raise ctx.fail(key, raw, "a list without repeated entries")
         return tuple(raw)
     if kind.startswith("joint"):
-        sign = kind[len("joint"):]
+        sign = kind[len("joint") :]
         n = ctx.n
         assert n is not None
-        words = _SIGN_WORDS[sign].replace("a number", "numbers").replace("a positive", "positive")
+        words = _SIGN_PLURAL[sign]
         expected = f"{n} {words}{unit_txt} (one per joint) or one number for all joints"
         if _is_number(raw):
             return tuple([_number(ctx, key, raw, sign, expected)] * n)
@@ -552,10 +568,10 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
             raise ctx.fail(key, raw, expected)
         return tuple(_number(ctx, key, x, sign, expected) for x in raw)
     if kind.startswith("vector"):
-        sign = kind[len("vector"):]
+        sign = kind[len("vector") :]
         length = meta.get("length")
         count = f"{length} " if length else "a list of "
-        words = _SIGN_WORDS[sign].replace("a number", "numbers").replace("a positive", "positive")
+        words = _SIGN_PLURAL[sign]
         expected = f"{count}{words}{unit_txt}"
         if not isinstance(raw, list) or not raw or (length and len(raw) != length):
             raise ctx.fail(key, raw, expected)
@@ -601,9 +617,7 @@ def _parse_section(ctx: _Ctx, cls: type, table: Any, name: str) -> Any:
     for k in table:
         if k not in known:
             hint = ", ".join(sorted(known))
-            raise ctx.fail(
-                _key(name, k), table[k], f"no such key; [{name}] takes: {hint}"
-            )
+            raise ctx.fail(_key(name, k), table[k], f"no such key; [{name}] takes: {hint}")
     values: dict[str, Any] = {}
     for fname, f in known.items():
         meta = f.metadata
@@ -634,7 +648,10 @@ def _parse_section(ctx: _Ctx, cls: type, table: Any, name: str) -> Any:
 
 def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
     """Cross-key checks that no single key can express."""
-    for label, fr in (("robot.friction", spec.robot.friction), ("plant.friction", spec.plant.friction)):
+    for label, fr in (
+        ("robot.friction", spec.robot.friction),
+        ("plant.friction", spec.plant.friction),
+    ):
         if fr is not None and fr.breakaway_torque is not None:
             for j, (brk, c) in enumerate(zip(fr.breakaway_torque, fr.coulomb_torque, strict=True)):
                 if brk < c:
@@ -689,7 +706,9 @@ def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
         )
     if spec.ilc.Delta_s > 0.5 * spec.duration_s:
         raise ctx.fail(
-            "[ilc].Delta_s", spec.ilc.Delta_s, f"a time shift below half the trial ({spec.duration_s} s)"
+            "[ilc].Delta_s",
+            spec.ilc.Delta_s,
+            f"a time shift below half the trial ({spec.duration_s} s)",
         )
     if spec.ilc.q_filter_cutoff_hz is not None and spec.ilc.q_filter_cutoff_hz >= 0.5 / h:
         raise ctx.fail(
@@ -757,7 +776,8 @@ def load_problem(path: str | Path) -> ProblemSpec:
     for k in data:
         if k not in top:
             raise ctx.fail(
-                f"[{k}]", "..." if isinstance(data[k], dict) else data[k],
+                f"[{k}]",
+                "..." if isinstance(data[k], dict) else data[k],
                 "no such section; a problem file has " + ", ".join(f"[{t}]" for t in top),
             )
     robot = data.get("robot")
@@ -879,8 +899,10 @@ def summarize(spec: ProblemSpec) -> str:
         for name in ("masses", "lengths", "com", "inertias")
         if getattr(true, name) != getattr(r.parameters(), name)
     ]
-    plant = f"true {', '.join(f'{d} {_fmt(getattr(true, d))}' for d in diffs)}" if diffs else (
-        "same parameters as the model"
+    plant = (
+        f"true {', '.join(f'{d} {_fmt(getattr(true, d))}' for d in diffs)}"
+        if diffs
+        else ("same parameters as the model")
     )
     lines.append(f"plant       {plant}")
     if true.friction is not None:

@@ -328,7 +328,13 @@ def design_reference(
         )
     # Every part's corner waypoints must be reachable, not only the sampled points.
     l1, l2 = spec.robot.lengths
-    ik_two_link(np.asarray(path.waypoints), l1, l2, elbow=path.elbow, label=f"{spec.source}: [path].waypoints")
+    ik_two_link(
+        np.asarray(path.waypoints),
+        l1,
+        l2,
+        elbow=path.elbow,
+        label=f"{spec.source}: [path].waypoints",
+    )
     t, _ = knot_times(path.durations_s, spec.trajectory.control_points, placement)
     x = sample_path(path, t)
     q = ik_two_link(x, l1, l2, elbow=path.elbow, label="knot point")

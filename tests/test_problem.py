@@ -1,0 +1,195 @@
+"""Tests of rcopt.problem and the `rcopt check` / `rcopt tasks` commands."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from rcopt import cli
+from rcopt.errors import ProblemFileError
+from rcopt.problem import (
+    field_table,
+    list_problems,
+    load_problem,
+    problems_dir,
+    resolve_task,
+    section_classes,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+PAINTING = ROOT / "problems" / "painting.toml"
+
+
+def _variant(tmp_path: Path, old: str, new: str, *, count: int = 1) -> Path:
+    text = PAINTING.read_text()
+    assert old in text, old
+    path = tmp_path / "variant.toml"
+    path.write_text(text.replace(old, new, count))
+    return path
+
+
+def _run_check(path: Path, capsys) -> tuple[int, str, str]:
+    code = cli.main(["check", "--task", str(path)])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_painting_loads_with_table1_and_table3_values():
+    spec = load_problem(PAINTING)
+    assert spec.robot.masses == (5.0, 3.0)
+    assert spec.robot.lengths == (1.0, 1.0)
+    assert spec.robot.inertias == (2.0, 5.0)
+    fr = spec.plant.friction
+    assert fr is not None
+    assert fr.breakaway_torque == (30e-3, 10e-4)
+    assert fr.coulomb_torque == (24e-3, 5e-4)
+    assert fr.viscous_coefficient == (0.001, 0.001)
+    assert fr.breakaway_velocity == (0.01, 0.01)
+    assert spec.path is not None and spec.path.parts == (2, 10)
+    assert spec.duration_s == pytest.approx(6.0)
+    true = spec.plant.parameters(spec.robot)
+    assert true.masses != spec.robot.masses  # the plant differs from the model
+
+
+def test_every_shipped_problem_is_valid():
+    names = [name for name, _ in list_problems()]
+    assert "painting" in names
+    for _, path in list_problems():
+        load_problem(path)
+    load_problem(ROOT / "benchmarks" / "ilc_reference.toml")
+
+
+def test_path_waypoints_are_reachable():
+    from rcopt.trajectory import ik_two_link
+
+    for _, path in list_problems():
+        spec = load_problem(path)
+        if spec.path is not None:
+            ik_two_link(list(spec.path.waypoints), *spec.robot.lengths, elbow=spec.path.elbow)
+
+
+def test_check_prints_summary(capsys):
+    code, out, err = _run_check(PAINTING, capsys)
+    assert code == 0, err
+    assert "valid" in out
+    for word in ("robot", "plant", "observer", "ilc", "Stribeck", "6001 samples"):
+        assert word in out
+
+
+def test_tasks_lists_problem_files(capsys):
+    assert cli.main(["tasks"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^painting\s+Spray painting", out, re.M)
+
+
+def test_resolve_task_by_name_and_path():
+    assert resolve_task("painting") == problems_dir() / "painting.toml"
+    assert resolve_task(str(PAINTING)) == PAINTING
+    with pytest.raises(ProblemFileError, match="no problem file"):
+        resolve_task("no_such_task")
+
+
+@pytest.mark.parametrize(
+    "old, new, fragments",
+    [
+        # not TOML at all
+        ("[robot]\n", "[robot\n", ["not valid TOML"]),
+        # a wrong type
+        ("masses = [5.0, 3.0]", 'masses = "heavy"', ["[robot].masses", "'heavy'", "expected"]),
+        # a negative mass
+        ("masses = [5.0, 3.0]", "masses = [5.0, -3.0]", ["[robot].masses", "-3.0", "> 0"]),
+        # an unknown key (a typo)
+        ("Kd = [20.0, 20.0]", "Kdd = [20.0, 20.0]", ["[controller].Kdd", "no such key", "Kd"]),
+        # a wrong length
+        ("Kp = [100.0, 100.0]", "Kp = [100.0]", ["[controller].Kp", "2 positive numbers"]),
+        # a bad choice
+        ('form = "A"', 'form = "C"', ["[observer].form", "'C'", "'A', 'B'"]),
+        # out of range
+        ("Delta_s = 0.001", "Delta_s = -0.01", ["[ilc].Delta_s", "-0.01", ">= 0"]),
+        # an unknown section
+        ("[simulation]", "[simulations]", ["[simulations]", "no such section"]),
+        # cross-key check: part indices
+        ("parts = [2, 10]", "parts = [2, 12]", ["[path].parts", "[2, 12]"]),
+        # breakaway below Coulomb
+        (
+            "breakaway_torque = [30e-3, 10e-4]",
+            "breakaway_torque = [1e-3, 10e-4]",
+            ["[plant.friction].breakaway_torque", "coulomb"],
+        ),
+    ],
+)
+def test_bad_files_give_exit_2_and_one_line(tmp_path, capsys, old, new, fragments):
+    path = _variant(tmp_path, old, new)
+    code, out, err = _run_check(path, capsys)
+    assert code == 2
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert str(path) in lines[0]
+    for fragment in fragments:
+        assert fragment in lines[0], (fragment, lines[0])
+
+
+def test_missing_section_is_an_error(tmp_path, capsys):
+    text = PAINTING.read_text()
+    start = text.index("[controller]")
+    end = text.index("# Observer A")
+    path = tmp_path / "no_controller.toml"
+    path.write_text(text[:start] + text[end:])
+    code, _, err = _run_check(path, capsys)
+    assert code == 2
+    assert "[controller]" in err and "required" in err and str(path) in err
+
+
+def test_missing_key_is_an_error(tmp_path):
+    path = _variant(tmp_path, "Kd = [20.0, 20.0]       # 1/s\n", "")
+    with pytest.raises(ProblemFileError, match=r"\[controller\]\.Kd is missing"):
+        load_problem(path)
+
+
+def test_missing_file_and_debug_traceback(tmp_path, capsys):
+    missing = tmp_path / "absent.toml"
+    code, _, err = _run_check(missing, capsys)
+    assert code == 2 and "no such file" in err
+    with pytest.raises(ProblemFileError):
+        cli.main(["--debug", "check", "--task", str(missing)])
+
+
+def test_scalar_broadcasts_to_all_joints(tmp_path):
+    spec = load_problem(_variant(tmp_path, "Kp = [100.0, 100.0]", "Kp = 50"))
+    assert spec.controller.Kp == (50.0, 50.0)
+
+
+def test_exactly_one_of_path_and_joint_path(tmp_path):
+    extra = "\n[joint_path]\nwaypoints_rad = [[0, 0], [1, 1]]\nsegment_durations_s = [1.0]\n"
+    path = tmp_path / "both.toml"
+    path.write_text(PAINTING.read_text() + extra)
+    with pytest.raises(ProblemFileError, match="exactly one"):
+        load_problem(path)
+
+
+def test_spec_is_frozen():
+    spec = load_problem(PAINTING)
+    with pytest.raises(AttributeError):
+        spec.robot.masses = (1.0, 1.0)  # type: ignore[misc]
+
+
+def test_problem_format_doc_documents_every_key():
+    doc = (ROOT / "docs" / "problem-format.md").read_text()
+    for section, cls in section_classes().items():
+        assert f"[{section}]" in doc, section
+        for key, unit, _meaning, _default in field_table(cls):
+            assert re.search(rf"`{re.escape(key)}`", doc), (section, key)
+            assert unit in doc, (section, key, unit)
+
+
+def test_help_and_module_entry_point():
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "rcopt", "--help"], capture_output=True, text=True, check=True
+    ).stdout
+    assert "check" in out and "tasks" in out
