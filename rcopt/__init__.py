@@ -7,6 +7,7 @@ formulation in the project's ERRATA.
 
 from __future__ import annotations
 
+from rcopt.dynamics import ArmParameters, PlanarArm, planar_arm
 from rcopt.errors import (
     CompilerNotFoundError,
     DivergenceError,
@@ -30,6 +31,9 @@ __version__ = "0.1.0"
 
 __all__ = [
     "__version__",
+    "planar_arm",
+    "PlanarArm",
+    "ArmParameters",
     "RcoptError",
     "InputError",
     "ProblemFileError",
