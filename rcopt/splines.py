@@ -238,7 +238,7 @@ def interpolate_uniform_cubic(
         \\frac{Q_{-1} - 2Q_0 + Q_1}{h^2} = 0 \\;\\text{(natural)},
 
     and likewise at the end. Evaluate the result with :func:`uniform_bspline` with
-    ``t0 = t_0 - h``.
+    ``t0 = t_0`` (segment ``i`` uses :math:`Q_{i-1} .. Q_{i+2}`).
 
     Parameters
     ----------
@@ -570,24 +570,24 @@ def interpolate_control_points(
     n_ctrl = n + k - 1
     w = _check_weights(weights, n_ctrl)
     ends = np.array([t[0], t[-1]])
-    basis_t = bspline_basis(t, knots, k) * w  # columns scaled: unknowns are w_i p_i
+    basis_t = bspline_basis(t, knots, k)  # unknowns are the weighted points w_i p_i
     e = [bspline_basis(ends, knots, k, nu=r) for r in range(3)]
     wd = [eb @ w for eb in e]  # W, W', W'' at the two ends
-    rows, rhs = [basis_t], [y_arr * (bspline_basis(t, knots, k) @ w)[:, None]]
+    rows, rhs = [basis_t], [y_arr * (basis_t @ w)[:, None]]
     for end, (vel, y_end) in enumerate(((v0_row[0], y_arr[0]), (vT_row[0], y_arr[-1]))):
         n0 = [eb[end] for eb in e]
         w0, w1, w2 = (float(v[end]) for v in wd)
         if bc == "clamped":
             # A' = v W + y W'
-            rows.append((n0[1] * w)[None, :])
+            rows.append(n0[1][None, :])
             rhs.append((vel * w0 + y_end * w1)[None, :])
         if bc == "natural" or k == 5:
             # q'' = 0:  A'' - 2 (W'/W) A' = y W'' - 2 y W'^2 / W  (with q' = v when clamped)
             if bc == "clamped":
-                rows.append((n0[2] * w)[None, :])
+                rows.append(n0[2][None, :])
                 rhs.append((2 * vel * w1 + y_end * w2)[None, :])
             else:
-                rows.append(((n0[2] - 2 * w1 / w0 * n0[1]) * w)[None, :])
+                rows.append((n0[2] - 2 * w1 / w0 * n0[1])[None, :])
                 rhs.append((y_end * w2 - 2 * y_end * w1**2 / w0)[None, :])
     a = np.vstack(rows)
     b = np.vstack(rhs)
@@ -1074,8 +1074,8 @@ def _validate_common(
     need = MIN_POINTS[method]
     if isinstance(t_arr, np.ndarray) and t_arr.ndim == 1 and t_arr.size < need:
         raise InputError(
-            f"t has {t_arr.size} entries; method = {method!r} needs at least {need} knot times "
-            "(one segment)."
+            f"t has {t_arr.size} entries; expected at least {need} knot times (one segment) for "
+            f"method = {method!r}."
         )
     t = check_increasing("t", t, min_size=need)
     y_arr, scalar = _check_waypoints(y, t.size)
@@ -1149,8 +1149,8 @@ def interpolate(
     v0_row, vT_row = _check_end_velocities(bc, v0, vT, n_joints)
     if method != "rational" and weights is not None:
         raise InputError(
-            f"weights = {weights!r} with method = {method!r}; weights belong to "
-            "method='rational' only."
+            f"weights = {weights!r} with method = {method!r}; expected no weights: "
+            "weights belong to method='rational' only."
         )
     denom = None
     w = None
