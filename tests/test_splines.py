@@ -68,6 +68,17 @@ def _scale(traj, order):
     return max(1.0, float(np.max(np.abs(vals))))
 
 
+def _oracle_atol(tol, t, y, ref_nu, nu):
+    """Tolerance for comparing a nu-th derivative with an oracle, relative to the data's scale.
+
+    The scale is the larger of the oracle's own magnitude and max|y| / min(h)**nu: rounding in
+    either implementation is amplified by h**-nu, so a near-zero derivative on short segments
+    cannot be compared to absolute precision.
+    """
+    data = max(1.0, float(np.max(np.abs(y)))) / float(np.min(np.diff(t))) ** nu
+    return tol * max(1.0, float(np.max(np.abs(ref_nu))), data)
+
+
 def _grid(t, per_segment=17):
     return np.unique(
         np.concatenate([np.linspace(a, b, per_segment) for a, b in zip(t[:-1], t[1:], strict=True)])
@@ -172,9 +183,7 @@ def test_cubic_equals_scipy_make_interp_spline(data, natural, seed):
     x = _grid(t)
     for nu in range(4):
         ref_nu = ref(x, nu)
-        np.testing.assert_allclose(
-            traj(x, nu), ref_nu, atol=1e-12 * max(1.0, np.max(np.abs(ref_nu)))
-        )
+        np.testing.assert_allclose(traj(x, nu), ref_nu, atol=_oracle_atol(1e-12, t, y, ref_nu, nu))
 
 
 def test_cubic_default_is_zero_end_velocity_and_1d_shapes():
@@ -252,9 +261,7 @@ def test_quintic_is_c4_and_equals_scipy_k5(data, natural):
     x = _grid(t)
     for nu in range(5):
         ref_nu = ref(x, nu)
-        np.testing.assert_allclose(
-            traj(x, nu), ref_nu, atol=1e-10 * max(1.0, np.max(np.abs(ref_nu)))
-        )
+        np.testing.assert_allclose(traj(x, nu), ref_nu, atol=_oracle_atol(1e-10, t, y, ref_nu, nu))
     if natural:  # the quintic keeps the natural cubic's end velocities
         cubic = interpolate(t, y, "cubic", bc="natural")
         np.testing.assert_allclose(traj.start_velocity, cubic.start_velocity, atol=1e-10)
