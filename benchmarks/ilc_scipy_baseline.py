@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""scipy.integrate.solve_ivp baseline for the ILC speed benchmark ("the way a typical user writes it").
+"""scipy solve_ivp baseline for the ILC speed benchmark ("the way a typical user writes it").
 
 Independent of the ``rcopt`` package.  Same workload as
 ``benchmarks/ilc_numpy_rk4.py`` (see its docstring for the full statement):
@@ -20,18 +20,40 @@ How it integrates
   interpolation of the accepted RK45 steps); they feed the learning update
   and the RMS exactly as in the RK4 oracle.
 
-``max_step`` choice (measured, see the report in the commit / tests)
--------------------------------------------------------------------
+``max_step`` choice (measured on this workload)
+-----------------------------------------------
 The ZOH makes the right-hand side discontinuous at every sample instant
 (4000 jumps per trial from trial 2 on).  RK45 does not know where the jumps
-are; with an unlimited step it straddles them and relies on the error
-estimator, which sees each jump as a local error of order
-``h_step * |Delta u_l|`` and so does not necessarily reject the step.  We
-therefore default to ``max_step = h`` (1 ms): every RK45 step then
-contains at most one ZOH jump, the step-size controller stays in its
-asymptotic regime, and the solution agrees with the h = 1 ms RK4 oracle to
-about the integration tolerance.  ``--max-step 0`` (i.e. ``np.inf``, the
-solve_ivp default) is available for comparison.
+are and, in a single solve_ivp call, cannot be made to stop exactly on them
+(the Dormand-Prince FSAL stage at c = 1 would pick up the *next* held value
+even if the steps were aligned with the grid).  So every accepted step that
+straddles a jump carries an O(step * jump) error that the embedded error
+estimate only partly sees.  Measured against the h = 1 ms RK4 oracle
+(which is itself within ~2e-10 rad of a per-interval DOP853 rtol 1e-12
+solution, i.e. exact for this purpose), with the *same* u_l of trial 2:
+
+    setting                               max|dq|  max|dz|  nfev    s/trial
+    rtol 1e-6, atol 1e-8,  max_step inf   9.8e-8   3.6e-5   1.9e3   0.28
+    rtol 1e-6, atol 1e-8,  max_step h     6.7e-8   1.5e-5   2.4e4   3.6
+    rtol 1e-8, atol 1e-10, max_step inf   5.2e-8   1.0e-5   1.7e4   2.4
+    rtol 1e-9, atol 1e-11, max_step inf   7.7e-8   9.2e-6   6.1e4   8.6
+
+(trial 1, u_l = 0, has no jumps: max|dq| = 5e-8 with max_step inf, 1e-9
+with max_step = h.)  Forcing ``max_step = h`` therefore costs 10x the
+right-hand-side evaluations and does *not* improve accuracy once u_l is
+nonzero: the ZOH-straddling error is ~1e-7 rad in q either way, and it shrinks
+only slowly with rtol.  We keep the solve_ivp default ``max_step = inf``
+(what a typical user writes); ``--max-step 1e-3`` is available.  The
+resulting rms_per_trial agrees with the RK4 oracle to a few 1e-6 relative
+on trials 1-3 (see tests/test_benchmark_baselines.py); note that a relative
+error of the RMS is an *absolute* state error (~1e-7 rad, i.e. rtol-level
+on |q| ~ 1 rad) divided by an RMS of ~2e-3 rad, so ~1e-4 relative is what
+rtol = 1e-6 can promise.  Measured over 80 trials (defaults): relative RMS
+difference to RK4 +1.9e-6, -4.3e-6, +5.3e-6 (trials 1-3), <= 3.4e-5 on
+trials 1-5, up to 7.5e-4 by trials 60-80 (where the RMS has fallen to
+~1.5e-4 rad); the absolute RMS difference stays <= 2.3e-7 rad throughout.
+With max_step = h the 5-trial relative differences are 2.5e-8, 4.3e-6,
+8.6e-6, 4.1e-5, 3.2e-5, i.e. no better from trial 2 on.
 
 Usage::
 
@@ -40,8 +62,11 @@ Usage::
 prints ONE JSON line with ``wall_s``, ``per_step_ns`` (wall time /
 (n_trials * 4000 sample steps)), ``per_trial_s``, ``n_trials``,
 ``rms_per_trial``, and solver statistics (``nfev_per_trial``).  The default
-is 80 trials, which is slow (seconds per trial); use ``--trials 3`` or 5 and
-extrapolate with ``per_trial_s``.
+is 80 trials, which is slow (~0.3 s for trial 1, ~1 s per trial later, as
+nfev grows from 1.5e3 to 6.6e3 while u_l gets more jumps; ~66 s in all on a
+2-core test machine); use ``--trials 3`` or 5 for a quick look, and note
+that extrapolating ``per_trial_s`` from the first few trials underestimates
+the 80-trial time by ~2x.
 """
 
 from __future__ import annotations
@@ -84,7 +109,7 @@ T_MOVE = 2.0
 
 RTOL = 1e-6
 ATOL = 1e-8
-DEFAULT_MAX_STEP = H
+DEFAULT_MAX_STEP = math.inf  # solve_ivp default; see module docstring
 DEFAULT_TRIALS = 80
 
 
@@ -255,7 +280,7 @@ def main(argv=None) -> int:
         "--max-step",
         type=float,
         default=DEFAULT_MAX_STEP,
-        help="RK45 max_step in s (default h = 1e-3; 0 means unlimited, the solve_ivp default)",
+        help="RK45 max_step in s (default: unlimited, as in solve_ivp; 0 also means unlimited)",
     )
     args = ap.parse_args(argv)
     print(json.dumps(run(args.trials, rtol=args.rtol, atol=args.atol, max_step=args.max_step)))
