@@ -505,3 +505,33 @@ def test_public_names_are_exported():
 def test_docstring_examples_run():
     result = doctest.testmod(splines, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 5 and result.failed == 0
+
+
+def test_plot_script_runs_and_reports_the_library_metrics(tmp_path, capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "plot_splines.py"
+    spec = importlib.util.spec_from_file_location("plot_splines", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    table = tmp_path / "metrics.md"
+    assert (
+        module.main(
+            [
+                "--no-show",
+                "--out-dir",
+                str(tmp_path),
+                "--table",
+                str(table),
+                "--sample-time",
+                "1e-2",
+            ]
+        )
+        == 0
+    )
+    assert (tmp_path / "splines_methods.png").stat().st_size > 10_000
+    text = table.read_text()
+    assert text in capsys.readouterr().out
+    quintic = rcopt.trajectory_metrics(module.build_trajectories()["quintic"])
+    assert f"{float(quintic.rms_jerk[0]):.3g}" in text.splitlines()[4]
