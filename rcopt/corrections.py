@@ -97,7 +97,11 @@ def _solve_small(a: Any, b: Any) -> Any:
         if a.shape == (1, 1):
             return b / a
         return ca.solve(a, b)
-    return np.linalg.solve(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape == (1, 1):
+        return b / a[0, 0]
+    return np.linalg.solve(a, b)
 
 
 def solve_block_tridiagonal(

@@ -61,7 +61,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
@@ -645,8 +645,13 @@ def _check_end_velocities(
     for name, v in (("v0", v0), ("vT", vT)):
         if v is None:
             v = 0.0
-        arr = np.asarray(v, dtype=float) if not isinstance(v, str) else v
-        if isinstance(arr, str) or arr.ndim > 1 or (arr.ndim == 1 and arr.size != n_joints):
+        try:
+            arr = np.asarray(v, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise InputError(
+                f"{name} = {v!r}; expected a number or one velocity per joint."
+            ) from err
+        if arr.ndim > 1 or (arr.ndim == 1 and arr.size != n_joints):
             raise InputError(
                 f"{name} = {v!r}; expected a number or an array of shape ({n_joints},), one "
                 "end velocity per joint."
@@ -899,10 +904,10 @@ class Trajectory:
     """``"rational"`` only: denominator coefficients, shape (N, K+1, 1); else None."""
     bc: str = "clamped"
     """End condition used: ``"clamped"`` or ``"natural"``."""
-    start_velocity: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    start_velocity: np.ndarray
     """Velocity at :math:`t_0`, shape (n_joints,), units/s (prescribed, or the natural
     spline's)."""
-    end_velocity: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    end_velocity: np.ndarray
     """Velocity at :math:`t_N`, shape (n_joints,), units/s."""
     weights: np.ndarray | None = None
     """``"rational"`` only: the B-spline weights, shape (n + 2,)."""
@@ -1169,13 +1174,13 @@ def interpolate(
     else:
         segs = _segments(t, y_arr, method, bc, v0_row, vT_row, symbolic=False)
         coeffs = np.stack(segs)
-    h0, h1 = t[1] - t[0], t[-1] - t[-2]
     if denom is None:
-        start_v = coeffs[0, 1, :] / h0
-        end_v = np.arange(coeffs.shape[1]) @ coeffs[-1] / h1
+        # q'(t_0) = c_{0,1} / h_0 and q'(t_N) = sum_j j c_{N-1,j} / h_{N-1}
+        start_v = coeffs[0, 1, :] / (t[1] - t[0])
+        end_v = np.arange(coeffs.shape[1]) @ coeffs[-1] / (t[-1] - t[-2])
     else:
-        start_v = end_v = None
-    for arr in (coeffs, denom, w, t, y_arr):
+        start_v, end_v = cp(np.array([t[0], t[-1]]), nu=1)
+    for arr in (coeffs, denom, w, t, y_arr, start_v, end_v):
         if arr is not None:
             arr.setflags(write=False)
     traj = Trajectory(
@@ -1185,15 +1190,11 @@ def interpolate(
         coefficients=coeffs,
         denominator=denom,
         bc=bc,
+        start_velocity=start_v,
+        end_velocity=end_v,
         weights=w,
         scalar_output=scalar,
     )
-    if start_v is None:
-        d = traj.derivatives(np.array([t[0], t[-1]]), 1)
-        d = d[:, :, None] if scalar else d
-        start_v, end_v = d[1, 0], d[1, 1]
-    object.__setattr__(traj, "start_velocity", np.asarray(start_v, dtype=float))
-    object.__setattr__(traj, "end_velocity", np.asarray(end_v, dtype=float))
     return traj
 
 
