@@ -212,7 +212,8 @@ def uniform_bspline(
     powers = np.arange(k + 1)
     fac = _falling(powers, nu)
     s_pow = np.where(powers >= nu, s[:, None] ** np.maximum(powers - nu, 0), 0.0) * fac
-    weights = s_pow @ basis_matrix(k)  # (M, k+1): [1 s .. s^k] F^{k+1}
+    # [1] Eq. (30): [B_{i-k,k+1}(s) .. B_{i,k+1}(s)] = [1 s .. s^k] F^{k+1}
+    weights = s_pow @ basis_matrix(k)  # (M, k+1)
     idx = seg[:, None] + np.arange(k + 1)
     out = np.einsum("mj,mjc->mc", weights, q2[idx]) / h**nu
     return out[:, 0] if scalar else out
@@ -261,6 +262,7 @@ def interpolate_uniform_cubic(
     a = np.zeros((n + 2, n + 2))
     b = np.zeros((n + 2, n_joints))
     for i in range(n):
+        # [1] Eq. (31) at s = 0: P(t_i) = [1 0 0 0] F^4 [Q_{i-1} Q_i Q_{i+1} Q_{i+2}]^T = y_i
         a[i + 1, i : i + 3] = [1 / 6, 4 / 6, 1 / 6]
         b[i + 1] = y_arr[i]
     if bc == "clamped":
@@ -573,6 +575,7 @@ def interpolate_control_points(
     basis_t = bspline_basis(t, knots, k)  # unknowns are the weighted points w_i p_i
     e = [bspline_basis(ends, knots, k, nu=r) for r in range(3)]
     wd = [eb @ w for eb in e]  # W, W', W'' at the two ends
+    # [1] Eq. (28) with weights: A(t_j) = sum_i N_i(t_j) w_i p_i = y_j W(t_j)
     rows, rhs = [basis_t], [y_arr * (basis_t @ w)[:, None]]
     for end, (vel, y_end) in enumerate(((v0_row[0], y_arr[0]), (vT_row[0], y_arr[-1]))):
         n0 = [eb[end] for eb in e]
@@ -721,6 +724,7 @@ def _cubic_segments(
     upper.append(_block(0.0, symbolic))
     if symbolic:
         rhs = [_to_casadi(r) for r in rhs]
+    # [1] Eq. (28)/(31) in Hermite form: the interpolating cubic B-spline is this C^2 spline P
     slopes = solve_block_tridiagonal(lower, diag, upper, rhs)
     return [
         _cubic_hermite(h[m], row[m], row[m + 1], slopes[m], slopes[m + 1]) for m in range(n - 1)

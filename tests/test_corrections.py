@@ -233,3 +233,30 @@ def test_paper_correction_symbolic_equals_numeric():
 def test_docstring_examples_run():
     result = doctest.testmod(corrections, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0
+
+
+def test_printed_eq36_is_right_only_for_the_second_segment():
+    # ERRATA 4: "3 Q0" in Eq. (36) is kappahat_1'''(1); from the third segment on it must be
+    # 6 a_{m-1}. The printed form leaves jerk jumps that the corrected recursion removes.
+    rng = np.random.default_rng(RNG_SEED)
+    n_seg, h = 6, 1.0
+    phat = rng.normal(size=n_seg)
+    q0 = 0.8
+    ours = paper_correction(
+        [h] * n_seg, np.array([[q0]]), np.array([[0.3]]), [np.array([[v]]) for v in phat]
+    )
+    a_ours = [-float(c[3, 0]) for c in ours[1:-1]]  # kappa_m = a_m s^3 (s-1)^3
+    a_printed = [(phat[m] - phat[m - 1] - 3 * q0) / 6 for m in range(1, n_seg - 1)]
+    assert a_ours[0] == pytest.approx(a_printed[0], abs=1e-14)
+    assert abs(a_ours[1] - a_printed[1]) > 1e-3
+
+    def jerk_jump(coeffs, m):  # at the knot between segments m-1 and m (normalised, h = 1)
+        left = phat[m - 1] + float(polynomial_derivative_at(coeffs[m - 1], 3, 1.0)[0, 0])
+        right = phat[m] + float(polynomial_derivative_at(coeffs[m], 3, 0.0)[0, 0])
+        return right - left
+
+    printed = [ours[0]] + [
+        a * np.array([[0, 0, 0, -1, 3, -3, 1]], dtype=float).T for a in a_printed
+    ]
+    assert abs(jerk_jump(ours, 2)) < 1e-12
+    assert abs(jerk_jump(printed, 2)) > 1e-3
