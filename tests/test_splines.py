@@ -32,7 +32,7 @@ from rcopt.splines import (
 )
 
 RNG_SEED = 20261213
-PROPERTY = settings(max_examples=25, deadline=None, derandomize=True)
+PROPERTY = settings(max_examples=25, deadline=None, derandomize=True, database=None)
 
 
 # ------------------------------------------------------------------------------ data
