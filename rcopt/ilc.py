@@ -343,8 +343,9 @@ class AnticipatoryILC:
     def describe_gains(self) -> str:
         """One line naming the gains, for messages."""
         unit = ("1/s^2", "1/s") if self.form == "scaled" else ("N m/rad", "N m s/rad")
+        samples = f"{self.delta} sample" + ("" if self.delta == 1 else "s")
         filt = "no Q-filter" if self.cutoff_hz is None else f"Q-filter at {self.cutoff_hz:g} Hz"
         return (
             f"{self.form} form, kp = {self.kp.tolist()} {unit[0]}, kd = {self.kd.tolist()} "
-            f"{unit[1]}, Delta = {self.Delta_s:g} s ({self.delta} samples), {filt}"
+            f"{unit[1]}, Delta = {self.Delta_s:g} s ({samples}), {filt}"
         )

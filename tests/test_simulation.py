@@ -1,0 +1,343 @@
+"""Tests of rcopt.simulation: the compiled closed-loop rollout and the trial loop.
+
+Oracles: agreement with independent implementations of the same workload
+(benchmarks/ilc_numpy_rk4.py, ilc_scipy_baseline.py, ilc_c_loop.py), invariants of the result
+(percent = 100 RMS / range, saturation respected), and the acceptance lines of issue 4
+(painting converges to a tenth, a diverging gain stops early, outputs written atomically).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rcopt.simulation as sim
+from rcopt.dynamics import planar_arm
+from rcopt.errors import DivergenceError, InputError, OutputExistsError
+from rcopt.friction import JointFriction
+from rcopt.problem import load_problem
+from rcopt.simulation import closed_form_arm, simulate, write_outputs
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+REFERENCE_TOML = BENCH / "ilc_reference.toml"
+PAINTING_TOML = ROOT / "problems" / "painting.toml"
+
+
+def _bench_module(name: str):
+    sys.path.insert(0, str(BENCH))
+    try:
+        return __import__(name)
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+@pytest.fixture(scope="module")
+def ref_spec():
+    return load_problem(REFERENCE_TOML)
+
+
+@pytest.fixture(scope="module")
+def ref_result(ref_spec):
+    """The reference workload, all 80 trials (about 0.3 s compiled)."""
+    return simulate(ref_spec, progress=False)
+
+
+def short_spec(spec, duration_s: float = 0.25, **ilc):
+    """The reference workload shortened to two moves of ``duration_s`` each."""
+    jp = dataclasses.replace(spec.joint_path, segment_durations_s=(duration_s, duration_s))
+    out = dataclasses.replace(spec, joint_path=jp)
+    if ilc:
+        out = dataclasses.replace(out, ilc=dataclasses.replace(spec.ilc, **ilc))
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# The closed-form planar dynamics used inside the rollout
+# ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_closed_form_arm_equals_lagrange_dynamics(n):
+    rng = np.random.default_rng(10 + n)
+    arm = planar_arm(
+        rng.uniform(1, 5, n), rng.uniform(0.5, 1.5, n), rng.uniform(0.1, 1.0, n),
+        rng.uniform(0, 2, n),
+        friction=[JointFriction(coulomb_torque=0.3, viscous_coefficient=0.1)] * n,
+    )
+    fast = closed_form_arm(arm)
+    names = {
+        "M": 1, "C": 2, "Mdot": 2, "Minv": 1, "inverse_dynamics": 3, "forward_dynamics": 3,
+        "inverse_dynamics_base": 4, "forward_dynamics_base": 4,
+    }
+    for _ in range(20):
+        q, dq, ddq = (rng.normal(size=n) for _ in range(3))
+        base = rng.normal(size=5)
+        for name, k in names.items():
+            args = [q, dq, ddq][:k] if "base" not in name else [q, dq, ddq, base]
+            a = np.asarray(getattr(arm, name)(*args))
+            b = np.asarray(getattr(fast, name)(*args))
+            assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(a).max())), name
+    assert fast.C.n_instructions() < arm.C.n_instructions()
+
+
+# ------------------------------------------------------------------------------------------
+# Acceptance: agreement with independent implementations of the reference workload
+# ------------------------------------------------------------------------------------------
+
+
+def test_reference_toml_is_the_issue_workload(ref_spec):
+    s = ref_spec
+    assert s.plant.parameters(s.robot).masses == (5.0, 3.0)
+    assert s.robot.masses == (5.5, 2.7)
+    assert s.robot.lengths == (1.0, 1.0) and s.robot.com == (1.0, 1.0)
+    assert s.robot.inertias == (0.0, 0.0) and s.robot.friction is None
+    fr = s.plant.friction
+    assert fr.coulomb_torque == (0.5, 0.5) and fr.smoothing_velocity == (0.01, 0.01)
+    assert fr.breakaway_torque is None and fr.viscous_coefficient == (0.0, 0.0)
+    # d(t) = [2 sin(2 pi 0.5 t) + 1, 1.5 cos(2 pi 0.7 t)] enters as tau_d = -d(t).
+    t = np.linspace(0, 4, 101)
+    d = np.stack([2 * np.sin(np.pi * t) + 1, 1.5 * np.cos(1.4 * np.pi * t)], axis=1)
+    assert np.allclose(sim._disturbance(s, t), -d, atol=1e-14)
+    assert s.controller.Kp == (100.0, 100.0) and s.controller.Kd == (20.0, 20.0)
+    assert s.observer.form == "B" and s.observer.gain == (20.0, 20.0)
+    assert (s.ilc.form, s.ilc.kp, s.ilc.kd) == ("scaled", (5.0, 5.0), (0.5, 0.5))
+    assert s.ilc.Delta_s == 0.01
+    assert s.ilc.q_filter_cutoff_hz is None and s.ilc.iterations == 80
+    assert s.simulation.sample_time_s == 0.001 and s.duration_s == 4.0
+    assert sim._base_motion(s, t) is None and s.plant.noise_torque_std == (0.0, 0.0)
+
+
+def test_agrees_with_numpy_rk4_to_1e_10(ref_result):
+    """Acceptance: the same equations in a plain numpy RK4 loop, 3 trials, 1e-10 relative."""
+    oracle = _bench_module("ilc_numpy_rk4").run(3)
+    rms = np.asarray(oracle["rms_per_trial"])
+    assert np.allclose(ref_result.rms_rad[:3], rms, rtol=1e-10, atol=0)
+
+
+def test_agrees_with_scipy_baseline_to_its_tolerance(ref_result):
+    """Acceptance: solve_ivp RK45 (rtol 1e-6, atol 1e-8). Trial 1 (u_l = 0, smooth right-hand
+    side) agrees to 10 rtol; later trials carry the baseline's own error from stepping over
+    the 4000 jumps of the held u_l (documented in the baseline: about 3e-5 in dq), so 1e-4."""
+    base = _bench_module("ilc_scipy_baseline").run(3)
+    rms = np.asarray(base["rms_per_trial"])
+    rel = np.abs(ref_result.rms_rad[:3] / rms - 1)
+    assert rel[0] < 10 * base["rtol"]
+    assert np.all(rel < 1e-4)
+
+
+def test_agrees_with_c_loop_over_80_trials(ref_result):
+    mod = _bench_module("ilc_c_loop")
+    if mod.find_compiler() is None:
+        pytest.skip("no C compiler")
+    rms = np.asarray(mod.run(80)["rms_per_trial"])
+    assert np.allclose(ref_result.rms_rad, rms, rtol=1e-10, atol=0)
+
+
+def test_reference_workload_learns(ref_result):
+    r = ref_result
+    assert r.n_trials == 80 and r.rms_rad.shape == (80,)
+    assert r.rms_rad[-1] < 0.1 * r.rms_rad[0]
+    assert r.backend in ("compiled", "vm")
+
+
+# ------------------------------------------------------------------------------------------
+# Result object
+# ------------------------------------------------------------------------------------------
+
+
+def test_result_metrics_are_consistent(ref_result):
+    r = ref_result
+    last = r.last
+    e = last.e
+    assert last.trial == 80 and r.first.trial == 1
+    assert np.isclose(r.rms_rad[-1], np.sqrt(np.mean(np.sum(e**2, axis=1))), rtol=1e-12)
+    assert np.allclose(r.rms_joint_rad[-1], np.sqrt(np.mean(e**2, axis=0)), rtol=1e-12)
+    assert np.allclose(r.peak_error_rad[-1], np.abs(e).max(axis=0), rtol=1e-14)
+    assert np.allclose(r.rms_torque_Nm[-1], np.sqrt(np.mean(last.tau**2, axis=0)), rtol=1e-12)
+    assert np.allclose(
+        r.observer_error_peak_Nm[-1], np.abs(last.observer_error).max(axis=0), rtol=1e-14
+    )
+    span = np.ptp(last.q_r, axis=0)
+    assert np.allclose(r.range_of_motion_rad, span) and np.allclose(span, [1.0, 0.8])
+    assert np.allclose(r.rms_percent, 100 * r.rms_joint_rad / span)
+    assert last.t.shape == (4001,) and last.q.shape == (4001, 2)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        r.n_trials = 3  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        r.rms_rad[0] = 0.0
+    m = json.loads(json.dumps(r.metrics()))
+    assert len(m["rms_rad"]) == 80 and m["rms_ratio_last_first"] < 0.1
+
+
+def test_reference_as_arrays_gives_the_same_trial(ref_spec):
+    from rcopt.trajectory import reference_for
+
+    spec = short_spec(ref_spec)
+    ref = reference_for(spec)
+    h = spec.simulation.sample_time_s
+    t_half = np.arange(2 * round(spec.duration_s / h) + 1) * (0.5 * h)
+    arrays = tuple(ref(t_half, nu) for nu in range(3))
+    a = simulate(spec, iterations=2, progress=False)
+    b = simulate(spec, iterations=2, progress=False, reference=arrays)
+    assert np.array_equal(a.rms_rad, b.rms_rad)
+    with pytest.raises(InputError, match="half-step grid"):
+        simulate(spec, iterations=1, progress=False, reference=tuple(x[::2] for x in arrays))
+
+
+def test_vm_backend_matches_compiled(ref_spec):
+    spec = short_spec(ref_spec)
+    a = simulate(spec, iterations=3, progress=False, backend="compiled")
+    b = simulate(spec, iterations=3, progress=False, backend="vm")
+    assert a.backend == "compiled" and b.backend == "vm"
+    assert np.allclose(a.rms_rad, b.rms_rad, rtol=1e-12, atol=0)
+
+
+def test_no_compiler_falls_back_to_vm_with_one_warning(ref_spec, monkeypatch):
+    spec = short_spec(ref_spec, 0.05)
+    monkeypatch.setattr(sim, "find_compiler", lambda: None)
+    monkeypatch.setattr(sim, "_VM_WARNED", False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r1 = simulate(spec, iterations=1, progress=False)
+        r2 = simulate(spec, iterations=1, progress=False)
+    vm_warnings = [w for w in caught if "virtual machine" in str(w.message)]
+    assert len(vm_warnings) == 1 and r1.backend == r2.backend == "vm"
+    with pytest.raises(sim.CompilerNotFoundError):
+        simulate(spec, iterations=1, progress=False, backend="compiled")
+
+
+def test_compiled_rollout_is_cached_by_content_hash(ref_spec, tmp_path, monkeypatch):
+    if sim.find_compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("RCOPT_CACHE_DIR", str(tmp_path))
+    spec = short_spec(ref_spec, 0.05)
+    simulate(spec, iterations=1, progress=False)
+    libs = sorted(tmp_path.glob("rcopt_rollout_*.so"))
+    assert len(libs) == 1
+    mtime = libs[0].stat().st_mtime_ns
+    simulate(spec, iterations=1, progress=False)
+    assert sorted(tmp_path.glob("rcopt_rollout_*.so")) == libs
+    assert libs[0].stat().st_mtime_ns == mtime
+    # other code (here: another step count) -> another file
+    simulate(short_spec(ref_spec, 0.06), iterations=1, progress=False)
+    assert len(list(tmp_path.glob("rcopt_rollout_*.so"))) == 2
+    assert not list(tmp_path.glob("*.tmp")) and not list(tmp_path.glob("*.so.*"))
+
+
+def test_torque_saturation_is_respected(ref_spec):
+    spec = short_spec(ref_spec)
+    limit = (60.0, 20.0)
+    spec = dataclasses.replace(
+        spec, controller=dataclasses.replace(spec.controller, torque_limit=limit)
+    )
+    r = simulate(spec, iterations=2, progress=False)
+    for sig in (r.first, r.last):
+        assert np.all(np.abs(sig.tau) <= np.asarray(limit) + 1e-12)
+    assert np.isclose(np.abs(r.first.tau[:, 0]).max(), 60.0)
+
+
+def test_noise_is_seeded_and_new_every_trial(ref_spec):
+    spec = short_spec(ref_spec)
+    plant = dataclasses.replace(spec.plant, noise_torque_std=(0.5, 0.5), seed=3)
+    spec = dataclasses.replace(spec, plant=plant)
+    no_learning = dataclasses.replace(spec.ilc, kp=(0.0, 0.0), kd=(0.0, 0.0))
+    spec = dataclasses.replace(spec, ilc=no_learning)
+    a = simulate(spec, iterations=2, progress=False)
+    b = simulate(spec, iterations=2, progress=False)
+    assert np.array_equal(a.rms_rad, b.rms_rad)
+    assert a.rms_rad[0] != a.rms_rad[1]  # no learning, so only the noise differs
+
+
+def test_progress_bar_is_silent_off_a_terminal(ref_spec, capsys):
+    simulate(short_spec(ref_spec, 0.05), iterations=2, progress=True)
+    assert capsys.readouterr().err == ""
+
+
+def test_progress_bar_on_a_terminal(monkeypatch, capsys):
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    bar = sim._Progress(4, True)
+    bar.update(2, 1e-3)
+    bar.close()
+    err = capsys.readouterr().err
+    assert "trial 2/4" in err and err.endswith("\n")
+
+
+# ------------------------------------------------------------------------------------------
+# Acceptance: painting converges, divergence stops early
+# ------------------------------------------------------------------------------------------
+
+
+def test_painting_rms_falls_to_a_tenth():
+    spec = load_problem(PAINTING_TOML)
+    r = simulate(spec, progress=False)
+    assert r.n_trials == spec.ilc.iterations == 80
+    assert r.rms_rad[-1] <= 0.1 * r.rms_rad[0]
+    assert np.all(np.isfinite(r.rms_rad))
+
+
+def test_diverging_gain_stops_early_naming_trial_and_gain(ref_spec):
+    # ERRATA 3: with delta = 1 the iteration converges only for 0 < kd h + kp h^2/2 < 2;
+    # kd = 5000 1/s gives h1 = 5, |1 - h1| = 4: the error grows about 4x per trial.
+    spec = short_spec(ref_spec, 0.5, kd=(5000.0, 5000.0), Delta_s=0.001, iterations=40)
+    with pytest.raises(DivergenceError) as info:
+        simulate(spec, progress=False)
+    err = info.value
+    assert 1 < err.trial < 40
+    msg = str(err)
+    assert f"trial {err.trial} of 40" in msg and "5000" in msg and "kd" in msg
+    partial = err.result
+    assert partial.n_trials == err.trial and partial.last.trial == err.trial
+    assert not np.isfinite(partial.rms_rad[-1]) or (
+        partial.rms_rad[-1] > spec.ilc.divergence_factor * partial.rms_rad[0]
+    )
+
+
+def test_non_integer_step_count_is_rejected(ref_spec):
+    spec = dataclasses.replace(
+        ref_spec, simulation=dataclasses.replace(ref_spec.simulation, sample_time_s=0.0007)
+    )
+    with pytest.raises(InputError, match="whole number of steps"):
+        simulate(spec, iterations=1, progress=False)
+
+
+# ------------------------------------------------------------------------------------------
+# Outputs
+# ------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def small_result(ref_spec):
+    return simulate(short_spec(ref_spec, 0.05), iterations=2, progress=False)
+
+
+def test_write_outputs(small_result, tmp_path):
+    out = write_outputs(small_result, tmp_path / "run")
+    assert sorted(p.name for p in out.iterdir()) == ["last_trial.csv", "metrics.json"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["n_trials"] == 2
+    header = (out / "last_trial.csv").read_text().splitlines()[0].split(",")
+    data = np.loadtxt(out / "last_trial.csv", delimiter=",", skiprows=1)
+    assert header[0] == "t_s" and data.shape == (101, len(header))
+    assert np.allclose(data[:, header.index("e1_rad")], small_result.last.e[:, 0], rtol=1e-15)
+    # an existing empty folder is fine
+    (tmp_path / "empty").mkdir()
+    write_outputs(small_result, tmp_path / "empty")
+    assert (tmp_path / "empty" / "metrics.json").exists()
+
+
+def test_write_outputs_never_destroys_existing_files(small_result, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("old results")
+    with pytest.raises(OutputExistsError, match="not an empty folder"):
+        write_outputs(small_result, out)
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+    assert (out / "keep.txt").read_text() == "old results"
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no temporary folder left behind
