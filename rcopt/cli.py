@@ -53,6 +53,33 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_simulate(p: argparse.ArgumentParser) -> None:
+    _add_task(p)
+    p.add_argument(
+        "--iterations", type=int, metavar="N", help="number of trials (default: [ilc].iterations)"
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write metrics.json and last_trial.csv into this new (or empty) folder",
+    )
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from rcopt.problem import load_problem, resolve_task
+    from rcopt.simulation import check_output_dir, simulate, write_outputs
+
+    spec = load_problem(resolve_task(args.task))
+    if args.out is not None:
+        check_output_dir(args.out)
+    result = simulate(spec, iterations=args.iterations, progress=not args.no_progress)
+    print(result.summary())
+    if args.out is not None:
+        print(f"wrote {write_outputs(result, args.out)}")
+    return 0
+
+
 #: Subcommands: name -> (help, argument adder, handler). Later capabilities add theirs here.
 _COMMANDS: dict[
     str,
@@ -60,6 +87,11 @@ _COMMANDS: dict[
 ] = {
     "tasks": ("list the shipped problem files", lambda p: None, _cmd_tasks),
     "check": ("load and validate a problem file and print a summary", _add_task, _cmd_check),
+    "simulate": (
+        "run the repetitive controller trial after trial on the true plant",
+        _add_simulate,
+        _cmd_simulate,
+    ),
 }
 
 

@@ -74,6 +74,7 @@ __all__ = [
     "cache_dir",
     "find_compiler",
     "write_outputs",
+    "check_output_dir",
 ]
 
 #: Rollout backends: ``"auto"`` (compiled if a compiler is found, else the VM), ``"compiled"``
@@ -683,6 +684,23 @@ class SimulationResult:
             "rms_ratio_last_first": float(self.rms_rad[-1] / self.rms_rad[0]),
         }
 
+    def summary(self) -> str:
+        """A few human-readable lines: first and last trial, speed."""
+        pct_first = ", ".join(f"{p:.3g}" for p in self.rms_percent[0])
+        pct_last = ", ".join(f"{p:.3g}" for p in self.rms_percent[-1])
+        return "\n".join([
+            f"task {self.task}: {self.n_trials} trials of {self.duration_s:g} s, "
+            f"h = {self.sample_time_s:g} s ({self.backend} rollout)",
+            f"learning: {self.learning}",
+            f"RMS error trial 1:  {self.rms_rad[0]:.4g} rad ({pct_first} % of range per joint)",
+            f"RMS error trial {self.n_trials}: {self.rms_rad[-1]:.4g} rad ({pct_last} % of "
+            f"range per joint), ratio {self.rms_rad[-1] / self.rms_rad[0]:.3g}",
+            "observer error (RMS, last trial): "
+            + ", ".join(f"{v:.3g}" for v in self.observer_error_rms_Nm[-1]) + " N m",
+            f"wall {self.wall_s:.3g} s, {self.per_step_ns:.0f} ns per RK4 step "
+            f"(build {self.build_s:.2g} s)",
+        ])
+
 
 # --------------------------------------------------------------------------------------------
 # Tables
@@ -993,6 +1011,21 @@ def simulate(
 # --------------------------------------------------------------------------------------------
 
 
+def check_output_dir(out_dir: str | Path) -> Path:
+    """Raise :class:`OutputExistsError` unless ``out_dir`` is absent or an empty folder.
+
+    Call it before a long run, so that a bad ``--out`` fails at once; :func:`write_outputs`
+    checks again.
+    """
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise OutputExistsError(
+            f"--out {out}: exists and is not an empty folder; expected a new or empty folder "
+            "(rcopt never overwrites results). Choose another folder or remove this one."
+        )
+    return out
+
+
 def write_outputs(result: SimulationResult, out_dir: str | Path) -> Path:
     """Write ``metrics.json`` and the last trial's signals (``last_trial.csv``) atomically.
 
@@ -1016,12 +1049,7 @@ def write_outputs(result: SimulationResult, out_dir: str | Path) -> Path:
     OutputExistsError
         If ``out_dir`` exists and is not an empty folder.
     """
-    out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise OutputExistsError(
-            f"--out {out}: exists and is not an empty folder; expected a new or empty folder "
-            "(rcopt never overwrites results). Choose another folder or remove this one."
-        )
+    out = check_output_dir(out_dir)
     parent = out.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
