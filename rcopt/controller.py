@@ -7,7 +7,8 @@
     \\qquad \\tau = \\operatorname{sat}(u_b + u_l - \\hat\\tau_d),
 
 so that, with a perfect model and estimate, every joint follows
-:math:`\\ddot e + K_d\\dot e + K_p e = M_n^{-1}(u_l + \\tilde\\tau)` with :math:`e = q_r - q`.
+:math:`\\ddot e + K_d\\dot e + K_p e = -M_n^{-1}(u_l + \\tilde\\tau)` with :math:`e = q_r - q`
+(ERRATA writes it with e = q - q_d, hence without the minus sign).
 
 Differences to [1]: Eq. (12) has inconsistent signs (e - edot there, e + edot in Eq. 13) and
 omits gravity; rcopt uses the corrected law of ERRATA 2. rcopt writes the error as

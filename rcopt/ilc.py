@@ -9,7 +9,7 @@ The anticipatory PD-type law of Eq. (18) in [1], as corrected in ERRATA 3, in tw
   :math:`w_{i+1}(t_k) = Q\\big[w_i(t_k) + k_p e_i(t_{k+\\delta})
   + k_d \\dot e_i(t_{k+\\delta})\\big]`,
   gains in 1/s^2 and 1/s, so that each joint sees the decoupled map
-  :math:`\\ddot e + K_d\\dot e + K_p e = w + M_n^{-1}\\tilde\\tau`;
+  :math:`\\ddot e + K_d\\dot e + K_p e = -(w + M_n^{-1}\\tilde\\tau)` (e = q_r - q);
 - **torque**: :math:`u_{l,i+1}(t_k) = Q\\big[u_{l,i}(t_k) + k_p e_i(t_{k+\\delta})
   + k_d \\dot e_i(t_{k+\\delta})\\big]`, gains in N m/rad and N m s/rad;
 

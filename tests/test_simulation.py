@@ -341,3 +341,54 @@ def test_write_outputs_never_destroys_existing_files(small_result, tmp_path):
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
     assert (out / "keep.txt").read_text() == "old results"
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no temporary folder left behind
+
+
+# ------------------------------------------------------------------------------------------
+# Command line
+# ------------------------------------------------------------------------------------------
+
+
+def _variant_toml(tmp_path: Path, name: str, kd: str = "0.5") -> Path:
+    text = REFERENCE_TOML.read_text()
+    text = text.replace("segment_durations_s = [2.0, 2.0]", "segment_durations_s = [0.5, 0.5]")
+    text = text.replace("kd = 0.5", f"kd = {kd}").replace("Delta_s = 0.010", "Delta_s = 0.001")
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def test_cli_simulate_writes_outputs(tmp_path, capsys):
+    from rcopt.cli import main
+
+    task = _variant_toml(tmp_path, "ok")
+    out = tmp_path / "run"
+    assert main(["simulate", "--task", str(task), "--iterations", "3", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "RMS error trial 3" in text and f"wrote {out}" in text
+    assert json.loads((out / "metrics.json").read_text())["n_trials"] == 3
+    assert (out / "last_trial.csv").exists()
+    # a second run into the same folder is refused and changes nothing
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert main(["simulate", "--task", str(task), "--iterations", "2", "--out", str(out)]) == 2
+    assert "not an empty folder" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_cli_diverging_gain_exits_2_and_loses_nothing(tmp_path, capsys):
+    from rcopt.cli import main
+
+    ok = _variant_toml(tmp_path, "ok")
+    bad = _variant_toml(tmp_path, "bad", kd="5000.0")
+    first = tmp_path / "first"
+    assert main(["simulate", "--task", str(ok), "--iterations", "2", "--out", str(first)]) == 0
+    capsys.readouterr()
+    saved = {p.name: p.read_bytes() for p in first.iterdir()}
+    second = tmp_path / "second"
+    code = main(["simulate", "--task", str(bad), "--iterations", "40", "--out", str(second)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("rcopt simulate: error:") and err.count("\n") == 1
+    assert "diverged at trial" in err and "of 40" in err and "kd = [5000.0, 5000.0]" in err
+    assert not second.exists()
+    assert {p.name: p.read_bytes() for p in first.iterdir()} == saved
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "first", "ok.toml"]
