@@ -7,6 +7,7 @@ formulation in the project's ERRATA.
 
 from __future__ import annotations
 
+from rcopt.controller import compose_torque, computed_torque_function, saturate
 from rcopt.dynamics import ArmParameters, PlanarArm, planar_arm
 from rcopt.errors import (
     CompilerNotFoundError,
@@ -16,6 +17,15 @@ from rcopt.errors import (
     ProblemFileError,
     RcoptError,
     SolverError,
+)
+from rcopt.ilc import AnticipatoryILC, anticipatory_update, q_filter
+from rcopt.observer import DisturbanceObserver, disturbance_observer, observer_a_error_bound
+from rcopt.simulation import (
+    ClosedLoopRollout,
+    SimulationResult,
+    TrialSignals,
+    simulate,
+    write_outputs,
 )
 from rcopt.splines import (
     SymbolicTrajectory,
@@ -48,4 +58,18 @@ __all__ = [
     "TrajectorySamples",
     "SymbolicTrajectory",
     "TrajectoryMetrics",
+    "computed_torque_function",
+    "compose_torque",
+    "saturate",
+    "AnticipatoryILC",
+    "anticipatory_update",
+    "q_filter",
+    "DisturbanceObserver",
+    "disturbance_observer",
+    "observer_a_error_bound",
+    "ClosedLoopRollout",
+    "SimulationResult",
+    "TrialSignals",
+    "simulate",
+    "write_outputs",
 ]
