@@ -313,6 +313,12 @@ class ClosedLoopRollout:
         Include the base-motion inputs (pitch and vertical vibration, ERRATA 1c).
     backend : {"auto", "compiled", "vm"}
         See :data:`BACKENDS`.
+    cflags : tuple of str
+        Flags for gcc (default :data:`CFLAGS`).
+    steps_per_call : int
+        RK4 steps per call of the compiled loop body (K > 1 unrolls K steps into one SX
+        function; results are bit-identical, and on the reference workload no faster, see
+        docs/benchmarks.md).
 
     Attributes
     ----------
@@ -348,6 +354,7 @@ class ClosedLoopRollout:
         moving_base: bool = False,
         backend: str = "auto",
         cflags: tuple[str, ...] = CFLAGS,
+        steps_per_call: int = 1,
     ) -> None:
         t_start = time.perf_counter()
         n = model.n_joints
@@ -369,6 +376,9 @@ class ClosedLoopRollout:
         self.model = model
         self._plant = closed_form_arm(plant)
         self._model = closed_form_arm(model)
+        self.steps_per_call = int(
+            check_scalar("steps_per_call", steps_per_call, integer=True, positive=True)
+        )
         self.step = self._build_step()
         self.function = self._build_rollout()
         self.library: Path | None = None
@@ -467,17 +477,68 @@ class ClosedLoopRollout:
             {"cse": True},
         )
 
+    def _build_block(self, K: int) -> ca.Function:
+        """K RK4 steps in one SX function (fewer calls in the compiled loop)."""
+        lay = self.layout
+        x = ca.SX.sym("x", lay.nx)
+        acc = ca.SX.sym("acc", lay.n_sums)
+        held = ca.SX.sym("held", lay.held * K)
+        stages = ca.SX.sym("stages", 3 * lay.stage * K)
+        params = ca.SX.sym("params", lay.n_params)
+        xs, sigs = [], []
+        xk, ak = x, acc
+        for j in range(K):
+            xk, ak, sig = self.step(
+                xk, ak, held[j * lay.held : (j + 1) * lay.held],
+                stages[j * 3 * lay.stage : (j + 1) * 3 * lay.stage], params,
+            )
+            xs.append(xk)
+            sigs.append(sig)
+        return ca.Function(
+            f"rk4_block{K}",
+            [x, acc, held, stages, params],
+            [xk, ak, ca.vertcat(*xs), ca.vertcat(*sigs)],
+            ["x", "acc", "held", "stages", "params"],
+            ["x_next", "acc_next", "x_steps", "signals"],
+            {"cse": True},
+        )
+
     def _build_rollout(self) -> ca.Function:
         lay = self.layout
         N = self.n_steps
+        K = max(1, min(self.steps_per_call, N))
+        B, R = divmod(N, K)
         x0 = ca.MX.sym("x0", lay.nx)
         held = ca.MX.sym("held", lay.held, N + 1)
         stages = ca.MX.sym("stages", 3 * lay.stage, N)
         params = ca.MX.sym("params", lay.n_params)
-        steps = self.step.mapaccum("rk4_steps", N, [0, 1], [0, 1])
-        X, A, S = steps(x0, ca.DM.zeros(lay.n_sums), held[:, :N], stages, params)
+        # B calls of K steps each: a column of the block's inputs is K consecutive columns of
+        # the tables (column-major reshape, free), and back for its outputs.
+        block = self._build_block(K) if K > 1 else None
+        if block is not None:
+            blocks = block.mapaccum("rk4_blocks", B, [0, 1], [0, 1])
+            _, A, Xb, Sb = blocks(
+                x0, ca.DM.zeros(lay.n_sums),
+                ca.reshape(held[:, : B * K], lay.held * K, B),
+                ca.reshape(stages[:, : B * K], 3 * lay.stage * K, B), params,
+            )
+            X = ca.reshape(Xb, lay.nx, B * K)
+            S = ca.reshape(Sb, lay.n_signals, B * K)
+            acc = A[:, B - 1]
+        else:
+            X = S = None
+            acc = ca.DM.zeros(lay.n_sums)
+        if R or block is None:
+            n_tail = R if block is not None else N
+            start = N - n_tail
+            tail = self.step.mapaccum("rk4_steps", n_tail, [0, 1], [0, 1])
+            x_start = x0 if X is None else X[:, start - 1]
+            Xt, At, St = tail(x_start, acc, held[:, start:N], stages[:, start:N], params)
+            X = Xt if X is None else ca.horzcat(X, Xt)
+            S = St if S is None else ca.horzcat(S, St)
+            acc = At[:, n_tail - 1]
         sig_last = self._signals(X[:, N - 1], held[:, N], stages[2 * lay.stage :, N - 1], params)
-        sums = self._accumulate(A[:, N - 1], sig_last)
+        sums = self._accumulate(acc, sig_last)
         return ca.Function(
             "rollout",
             [x0, held, stages, params],

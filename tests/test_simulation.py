@@ -140,6 +140,24 @@ def test_agrees_with_c_loop_over_80_trials(ref_result):
     assert np.allclose(ref_result.rms_rad, rms, rtol=1e-10, atol=0)
 
 
+def test_at_least_50x_faster_than_scipy_baseline(ref_spec):
+    """Acceptance (speed), measured in this process: 80 compiled trials against the scipy
+    baseline's cost per trial times 80. Its first trials are its cheapest (the held u_l has no
+    jumps yet), so extrapolating from 2 trials understates the real ratio (about 300x)."""
+    base = _bench_module("ilc_scipy_baseline").run(2)
+    ours = min(simulate(ref_spec, progress=False).wall_s for _ in range(2))
+    assert base["per_trial_s"] * 80 / ours >= 50
+
+
+@pytest.mark.slow
+def test_benchmark_compare_side_by_side():
+    """The full comparison of benchmarks/ilc_reference.py --compare (about 90 s)."""
+    out = _bench_module("ilc_reference").compare(80, repeat=3)
+    assert out["speedup_vs_scipy"] >= 50
+    assert out["max_rel_rms_diff_vs_c_loop"] < 1e-10
+    assert out["ratio_to_c_loop"] < 3  # goal 1.5; measured about 1 (docs/benchmarks.md)
+
+
 def test_reference_workload_learns(ref_result):
     r = ref_result
     assert r.n_trials == 80 and r.rms_rad.shape == (80,)
@@ -197,6 +215,27 @@ def test_vm_backend_matches_compiled(ref_spec):
     b = simulate(spec, iterations=3, progress=False, backend="vm")
     assert a.backend == "compiled" and b.backend == "vm"
     assert np.allclose(a.rms_rad, b.rms_rad, rtol=1e-12, atol=0)
+
+
+def test_unrolled_loop_body_is_bit_identical(ref_spec):
+    from rcopt.dynamics import arm_from_parameters
+
+    plant = arm_from_parameters(ref_spec.plant.parameters(ref_spec.robot))
+    model = arm_from_parameters(ref_spec.robot.parameters())
+    N = 101  # 33 blocks of 3 steps and a tail of 2
+    rng = np.random.default_rng(4)
+    held = 0.1 * rng.normal(size=(N + 1, 4))
+    stages = 0.1 * rng.normal(size=(N, 24))
+    params = np.array([100, 100, 20, 20, 20, 20.0])
+    outs = []
+    for K in (1, 3):
+        r = sim.ClosedLoopRollout(
+            plant, model, observer_form="B", n_steps=N, sample_time_s=1e-3, steps_per_call=K,
+            backend="vm",
+        )
+        outs.append(r.run(np.zeros(6), held, stages, params))
+    for a, b in zip(*outs, strict=True):
+        assert np.array_equal(a, b)
 
 
 def test_no_compiler_falls_back_to_vm_with_one_warning(ref_spec, monkeypatch):
