@@ -901,12 +901,11 @@ def simulate(
 
     Examples
     --------
-    >>> from pathlib import Path
-    >>> from rcopt.problem import load_problem
-    >>> spec = load_problem(Path("benchmarks/ilc_reference.toml"))  # doctest: +SKIP
-    >>> res = simulate(spec, iterations=3, progress=False)  # doctest: +SKIP
-    >>> bool(res.rms_rad[-1] < res.rms_rad[0])  # doctest: +SKIP
-    True
+    >>> from rcopt.problem import load_problem, problems_dir
+    >>> spec = load_problem(problems_dir() / "painting.toml")
+    >>> res = simulate(spec, iterations=3, progress=False)
+    >>> res.rms_rad.shape, bool(res.rms_rad[2] < 0.5 * res.rms_rad[0])
+    ((3,), True)
     """
     n = spec.n_joints
     h = spec.simulation.sample_time_s
@@ -957,7 +956,7 @@ def simulate(
 
     M_ref = None
     if spec.ilc.form == "scaled":
-        Mmap = model.M.map(N + 1)
+        Mmap = model.M.map(N + 1, "serial")
         # casadi stacks the N + 1 matrices (n x n) side by side: block k is M_n(q_r(t_k)).
         M_ref = np.asarray(Mmap(q_r_s.T)).reshape(n, N + 1, n).transpose(1, 0, 2)
     law = AnticipatoryILC(

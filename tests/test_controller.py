@@ -59,3 +59,12 @@ def test_saturate_numpy_and_casadi():
         saturate(np.zeros(2), [1.0, -1.0])
     with pytest.raises(InputError, match="entries"):
         saturate(np.zeros(2), [1.0, 1.0, 1.0])
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import rcopt.controller as module
+
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 2 and result.failed == 0

@@ -150,3 +150,12 @@ def test_invalid_settings_are_rejected():
     with pytest.raises(InputError, match="shape"):
         anticipatory_update(np.zeros((4, 2)), np.zeros((3, 2)), np.zeros((4, 2)),
                             kp=1.0, kd=1.0, delta=1)
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import rcopt.ilc as module
+
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 2 and result.failed == 0

@@ -178,3 +178,12 @@ def test_form_a_meets_errata_bound_on_painting():
         assert np.all(np.abs(tilde[late]) <= 1.01 * sup / k)
         # and the bound is not vacuous: the error is a sizeable part of it
         assert np.max(np.abs(tilde[late])) > 0.2 * np.max(sup / k)
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import rcopt.observer as module
+
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 2 and result.failed == 0

@@ -431,3 +431,12 @@ def test_cli_diverging_gain_exits_2_and_loses_nothing(tmp_path, capsys):
     assert not second.exists()
     assert {p.name: p.read_bytes() for p in first.iterdir()} == saved
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "first", "ok.toml"]
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import rcopt.simulation as module
+
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 2 and result.failed == 0
