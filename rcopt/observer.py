@@ -34,8 +34,9 @@ Two forms, both without measuring :math:`\\ddot q`, with an auxiliary state :mat
       \\dot z = -L z + L\\,(C_n\\dot q + g_n + f_n - \\tau - Y\\dot q)
       \\;\\Rightarrow\\; \\dot{\\tilde\\tau} = -Y M_n^{-1}(q)\\,\\tilde\\tau + \\dot\\tau_d.
 
-Here ``gain`` is the diagonal of K (form A, 1/s) or of Y (form B, kg m^2/s per kg m^2 = the
-problem file's ``[observer].gain``); ERRATA writes Y as X^-1.
+Here ``gain`` is the diagonal of K (form A, 1/s) or of Y (form B, kg m^2/s, since
+:math:`p = Y\\dot q` is a torque), the problem file's ``[observer].gain``; ERRATA writes Y as
+X^-1.
 
 Differences to [1]: Eq. (9) has ``M(q) qdd`` where ``Mdot(q, qd) qd`` belongs and omits
 g(q); as printed it is biased (ERRATA 2). Form A implements the repaired observer, with the

@@ -896,8 +896,14 @@ def simulate(
 
     Notes
     -----
-    The learning law is :class:`rcopt.ilc.AnticipatoryILC` (Eq. 18 in [1], ERRATA 3); the
-    scaled form uses the table M_n(q_r(t_k)).
+    Every trial starts from the same state: the plant at the reference's initial point and
+    rate, :math:`q(0) = q_r(0)`, :math:`\\dot q(0) = \\dot q_r(0)`, and the observer state that
+    makes :math:`\\hat\\tau_d(0) = 0`. The observer sees the applied (saturated) torque.
+    The learning law is :class:`rcopt.ilc.AnticipatoryILC` (Eq. 18 in [1], ERRATA 3) with
+    :math:`u_{l,1} = 0`; the scaled form uses the table M_n(q_r(t_k)). The trial's RMS error is
+    :math:`\\sqrt{\\operatorname{mean}_k |q_r(t_k) - q(t_k)|^2}` over the N + 1 samples; the
+    range of motion that the percentages refer to is max - min of q_r over those samples, per
+    joint (NaN percentages for a joint that does not move).
 
     Examples
     --------
