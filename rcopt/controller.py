@@ -64,6 +64,8 @@ def computed_torque_function(model: PlanarArm) -> ca.Function:
     names = ("q", "dq", "q_r", "dq_r", "ddq_r", "Kp", "Kd")
     q, dq, q_r, dq_r, ddq_r, Kp, Kd = (ca.SX.sym(s, n) for s in names)
     # [1] Eq. (12), corrected (ERRATA 2), with e = q_r - q.
+    # Differences to [1]: Eq. (12) mixes e - edot and e + edot and omits g(q); this is the
+    #   consistent law u_b = M (qdd_r + Kd edot + Kp e) + C qd + g + f.
     a = ddq_r + Kd * (dq_r - dq) + Kp * (q_r - q)
     u_b = model.inverse_dynamics(q, dq, a)  # M a + C dq + g + f
     return ca.Function(

@@ -218,7 +218,9 @@ def anticipatory_update(
     kp_v = check_vector("kp", np.broadcast_to(np.asarray(kp, dtype=float), (n,)), size=n)
     kd_v = check_vector("kd", np.broadcast_to(np.asarray(kd, dtype=float), (n,)), size=n)
     # [1] Eq. (18), corrected (ERRATA 3): v_{i+1}(t_k) = v_i(t_k) + kp e_i(t_k + Delta)
-    #   + kd edot_i(t_k + Delta), with e = q_r - q (hence + signs) and k + delta held at N - 1.
+    #   + kd edot_i(t_k + Delta), with k + delta held at N - 1.
+    # Differences to [1]: Eq. (18) has u_{l,(i+1)} on both sides and e = q - q_d with minus
+    #   signs; here e = q_r - q, so the same law carries plus signs.
     nxt = prev + kp_v * shift_ahead(e, delta) + kd_v * shift_ahead(de, delta)
     if cutoff_hz is not None:
         if sample_time_s is None:

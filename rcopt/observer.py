@@ -198,6 +198,8 @@ def disturbance_observer(model: PlanarArm, form: str) -> DisturbanceObserver:
             tau_hat = z + p
             # [1] Eq. (9), repaired (ERRATA 2): d/dt tau_hat = K (tau_d - tau_hat). The q-part of
             # dp/dt, (dp/dq) dq = K Mdot dq, is an exact Jacobian-vector product.
+            # Differences to [1]: Eq. (9) has M(q) qdd where Mdot(q, qd) qd belongs and omits
+            #   g(q); as printed the estimate is biased (ERRATA 2, numeric table).
             dp_dq_dq = ca.jtimes(p, q, dq)
             dz = -ca.mtimes(K, tau_hat) + ca.mtimes(K, nonlinear - tau) - dp_dq_dq
         else:

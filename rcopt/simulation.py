@@ -415,7 +415,9 @@ class ClosedLoopRollout:
         tau_hat = obs.output(q, dq, z, gain)
         tau = compose_torque(u_b, u_l, tau_hat, self.torque_limit)  # [1] Eq. (11), ERRATA 2
         dz = obs.dynamics(q, dq, z, tau, gain)
-        tau_plant = tau + tau_d + noise  # M qdd + C qd + g + f = tau + tau_d (ERRATA 1, note 8)
+        # Differences to [1]: Eq. (2) puts +tau_d on the left; the observer and Eq. (11) are
+        #   consistent only with M qdd + C qd + g + f = tau + tau_d (ERRATA 1, note 8).
+        tau_plant = tau + tau_d + noise
         if lay.moving_base:
             ddq = self._plant.forward_dynamics_base(q, dq, tau_plant, stage[4 * n :])
         else:
