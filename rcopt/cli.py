@@ -80,6 +80,30 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_verify(p: argparse.ArgumentParser) -> None:
+    _add_task(p)
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write certificate.json, stability.md and the figure into this new (or empty) folder",
+    )
+    p.add_argument("--force", action="store_true", help="replace a non-empty --out folder")
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from rcopt.problem import load_problem, resolve_task
+    from rcopt.stability import check_verification_out, verify_problem, write_verification
+
+    spec = load_problem(resolve_task(args.task))
+    if args.out is not None:
+        check_verification_out(args.out, force=args.force)
+    report = verify_problem(spec)
+    print(report.summary())
+    if args.out is not None:
+        print(f"wrote {write_verification(report, args.out, force=args.force)}")
+    return 0 if report.certified else 1
+
+
 #: Subcommands: name -> (help, argument adder, handler). Later capabilities add theirs here.
 _COMMANDS: dict[
     str,
@@ -91,6 +115,11 @@ _COMMANDS: dict[
         "run the repetitive controller trial after trial on the true plant",
         _add_simulate,
         _cmd_simulate,
+    ),
+    "verify": (
+        "certify the design: error-system LMIs (Clarabel, re-checked in numpy) and ILC convergence",
+        _add_verify,
+        _cmd_verify,
     ),
 }
 
