@@ -36,6 +36,19 @@ from rcopt.splines import (
     interpolate_symbolic,
     trajectory_metrics,
 )
+from rcopt.stability import (
+    ErrorSystem,
+    IlcAnalysis,
+    LmiCertificate,
+    StabilityReport,
+    certify_decay,
+    certify_gain,
+    error_system,
+    ilc_convergence,
+    verify_lmi,
+    verify_problem,
+    write_verification,
+)
 
 __version__ = "0.1.0"
 
@@ -72,4 +85,15 @@ __all__ = [
     "TrialSignals",
     "simulate",
     "write_outputs",
+    "ErrorSystem",
+    "IlcAnalysis",
+    "LmiCertificate",
+    "StabilityReport",
+    "certify_decay",
+    "certify_gain",
+    "error_system",
+    "ilc_convergence",
+    "verify_lmi",
+    "verify_problem",
+    "write_verification",
 ]
