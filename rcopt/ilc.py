@@ -301,9 +301,13 @@ class AnticipatoryILC:
         return self.delta * self.sample_time_s
 
     def initial_state(self, n_samples: int, n_joints: int | None = None) -> np.ndarray:
-        """``v_1 = 0``, shape (n_samples, n_joints)."""
+        """``v_1 = 0``, shape (n_samples, n_joints).
+
+        The array is column-major (each joint's signal contiguous), which keeps the
+        per-joint arithmetic of :meth:`update` fast; any layout is accepted.
+        """
         n = self.n_joints if n_joints is None else int(n_joints)
-        return np.zeros((int(n_samples), n))
+        return np.zeros((int(n_samples), n), order="F")
 
     def learning_input(self, v: Any) -> np.ndarray:
         """The learning torque u_l, shape (N, n_joints), N m, of the state ``v``."""
@@ -326,7 +330,7 @@ class AnticipatoryILC:
             for j in range(1, self.n_joints):
                 acc += Mc[i, j] * vt[j]
             out[i] = acc
-        return out.T.copy()
+        return out.T  # column-major (N, n), like the state
 
     def update(self, v: Any, e: Any, de: Any) -> np.ndarray:
         """One learning step v_i -> v_{i+1} from the errors of trial i (see

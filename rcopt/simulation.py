@@ -323,11 +323,11 @@ class ClosedLoopRollout:
     Attributes
     ----------
     function : casadi.Function ``rollout(x0, held, stages, params) -> (x, signals, sums)``
-        ``x0`` shape (nx,); ``held`` (2n, N+1): u_l and the noise torque per sample, N m;
+        ``x0`` shape (nx,); ``held`` (N+1, 2n): u_l and the noise torque per sample, N m;
         ``stages`` (3 m, N): for each step, the stage vector at t_k, t_k + h/2 and t_k + h,
         each ``m = 4n (+5)`` entries: q_r, dq_r, ddq_r, the disturbance tau_d [, the base
         inputs of :data:`rcopt.dynamics.BASE_INPUTS`]; ``params`` (3n,): Kp, Kd, observer gain.
-        Outputs ``x`` (nx, N+1): q, dq, z at every sample; ``signals`` (5n, N+1): the error
+        Outputs ``x`` (nx, N+1): q, dq, z at every sample; ``signals`` (N+1, 5n): the error
         e = q_r - q, its rate, the applied torque tau, the estimate tau_hat and the true lumped
         disturbance :math:`M_n\\ddot q + C_n\\dot q + g_n + f_n - \\tau` on the plant's motion;
         ``sums`` (5n,): the trial's metrics accumulated in the loop (see :meth:`run`).
@@ -511,7 +511,10 @@ class ClosedLoopRollout:
         K = max(1, min(self.steps_per_call, N))
         B, R = divmod(N, K)
         x0 = ca.MX.sym("x0", lay.nx)
-        held = ca.MX.sym("held", lay.held, N + 1)
+        # u_l and the noise come joint-major, (N + 1) x 2n, i.e. numpy (2n, N + 1): one row per
+        # joint, which keeps the numpy learning update on contiguous rows.
+        held_in = ca.MX.sym("held", N + 1, lay.held)
+        held = held_in.T
         stages = ca.MX.sym("stages", 3 * lay.stage, N)
         params = ca.MX.sym("params", lay.n_params)
         # B calls of K steps each: a column of the block's inputs is K consecutive columns of
@@ -543,8 +546,8 @@ class ClosedLoopRollout:
         sums = self._accumulate(acc, sig_last)
         return ca.Function(
             "rollout",
-            [x0, held, stages, params],
-            [ca.horzcat(x0, X), ca.horzcat(S, sig_last), sums],
+            [x0, held_in, stages, params],
+            [ca.horzcat(x0, X), ca.horzcat(S, sig_last).T, sums],
             ["x0", "held", "stages", "params"],
             ["x", "signals", "sums"],
         )
@@ -552,7 +555,13 @@ class ClosedLoopRollout:
     # -- evaluation -----------------------------------------------------------------------
 
     def run(
-        self, x0: np.ndarray, held: np.ndarray, stages: np.ndarray, params: np.ndarray
+        self,
+        x0: np.ndarray,
+        held: np.ndarray,
+        stages: np.ndarray,
+        params: np.ndarray,
+        *,
+        out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Roll out one trial.
 
@@ -560,19 +569,23 @@ class ClosedLoopRollout:
         ----------
         x0 : numpy.ndarray, shape (nx,)
             Initial state (q, dq, z).
-        held : numpy.ndarray, shape (N + 1, 2 n)
-            u_l and the noise torque per sample, N m (time along axis 0).
+        held : numpy.ndarray, shape (2 n, N + 1)
+            u_l (rows 0..n-1) and the noise torque (rows n..2n-1) per sample, N m.
         stages : numpy.ndarray, shape (N, 3 m)
             Stage table, see :attr:`function`.
         params : numpy.ndarray, shape (3 n,)
             Kp, Kd and the observer gain.
+        out : tuple of three numpy.ndarray, optional
+            Arrays (C-contiguous float, shapes as returned) to write the results into, reused
+            from trial to trial; default: new arrays.
 
         Returns
         -------
         x : numpy.ndarray, shape (N + 1, nx)
             q, dq, z at the samples.
-        signals : numpy.ndarray, shape (N + 1, 5 n)
-            e = q_r - q, de, tau, tau_hat and the lumped tau_d at the samples.
+        signals : numpy.ndarray, shape (5 n, N + 1)
+            Rows: e = q_r - q, de, tau, tau_hat and the lumped tau_d, n rows each, at the
+            samples.
         sums : numpy.ndarray, shape (5 n,)
             Over the samples, per joint: sum e^2, max |e|, sum tau^2, sum (tau_d - tau_hat)^2,
             max |tau_d - tau_hat|.
@@ -581,15 +594,21 @@ class ClosedLoopRollout:
         N = self.n_steps
         args = [
             np.ascontiguousarray(x0, dtype=float).reshape(lay.nx),
-            np.ascontiguousarray(held, dtype=float).reshape(N + 1, lay.held),
+            np.ascontiguousarray(held, dtype=float).reshape(lay.held, N + 1),
             np.ascontiguousarray(stages, dtype=float).reshape(N, 3 * lay.stage),
             np.ascontiguousarray(params, dtype=float).reshape(lay.n_params),
         ]
-        outs = [
-            np.empty((N + 1, lay.nx)),
-            np.empty((N + 1, lay.n_signals)),
-            np.empty(lay.n_sums),
-        ]
+        shapes = ((N + 1, lay.nx), (lay.n_signals, N + 1), (lay.n_sums,))
+        if out is None:
+            outs = [np.empty(s) for s in shapes]
+        else:
+            outs = list(out)
+            for o, s in zip(outs, shapes, strict=True):
+                if o.shape != s or o.dtype != np.float64 or not o.flags.c_contiguous:
+                    raise InputError(
+                        f"out array has shape {o.shape}, dtype {o.dtype}; expected a "
+                        f"C-contiguous float64 array of shape {s}."
+                    )
         for i, a in enumerate(args):
             self._buffer.set_arg(i, memoryview(a))
         for i, o in enumerate(outs):
@@ -985,7 +1004,9 @@ def simulate(
     metrics: dict[str, list[Any]] = {k: [] for k in (
         "rms", "rms_joint", "peak", "rms_tau", "obs_rms", "obs_peak")}
     v = law.initial_state(N + 1)
-    held = np.zeros((N + 1, 2 * n))
+    held = np.zeros((2 * n, N + 1))  # joint-major: u_l rows, then noise rows
+    lay = rollout.layout
+    buffers = (np.empty((N + 1, lay.nx)), np.empty((lay.n_signals, N + 1)), np.empty(lay.n_sums))
     first: TrialSignals | None = None
     last: TrialSignals | None = None
     bar = _Progress(n_trials, progress)
@@ -1020,10 +1041,11 @@ def simulate(
     try:
         for i in range(1, n_trials + 1):
             u_l = law.learning_input(v)
-            held[:, :n] = u_l
+            held[:n] = u_l.T
             if np.any(noise_std > 0):
-                held[:, n:] = rng.standard_normal((N + 1, n)) * noise_std
-            x, sig, sums = rollout.run(x0, held, stages, params)
+                held[n:] = (rng.standard_normal((N + 1, n)) * noise_std).T
+            x, sig_rows, sums = rollout.run(x0, held, stages, params, out=buffers)
+            sig = sig_rows.T  # (N + 1, 5n) view; each joint's column is contiguous
             e, de = sig[:, :n], sig[:, n : 2 * n]
             sum_e2 = sums[:n]
             rms = float(np.sqrt(sum_e2.sum() / (N + 1)))

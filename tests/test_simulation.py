@@ -224,7 +224,7 @@ def test_unrolled_loop_body_is_bit_identical(ref_spec):
     model = arm_from_parameters(ref_spec.robot.parameters())
     N = 101  # 33 blocks of 3 steps and a tail of 2
     rng = np.random.default_rng(4)
-    held = 0.1 * rng.normal(size=(N + 1, 4))
+    held = 0.1 * rng.normal(size=(4, N + 1))
     stages = 0.1 * rng.normal(size=(N, 24))
     params = np.array([100, 100, 20, 20, 20, 20.0])
     outs = []
