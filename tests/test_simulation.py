@@ -270,6 +270,27 @@ def test_compiled_rollout_is_cached_by_content_hash(ref_spec, tmp_path, monkeypa
     assert not list(tmp_path.glob("*.tmp")) and not list(tmp_path.glob("*.so.*"))
 
 
+def test_observer_off_torque_form_and_q_filter(ref_spec):
+    """The variants the problem file allows: no observer (tau_hat = 0), the learning law in
+    torque units, and a Q-filter; all learn on the reference workload."""
+    spec = short_spec(ref_spec, 0.5)
+    no_obs = dataclasses.replace(spec, observer=dataclasses.replace(spec.observer, enabled=False))
+    r = simulate(no_obs, iterations=5, progress=False)
+    assert np.all(r.first.tau_hat == 0.0)
+    assert np.allclose(r.observer_error_rms_Nm[0], np.sqrt(np.mean(r.first.tau_d**2, axis=0)))
+    assert r.rms_rad[-1] < r.rms_rad[0]
+    torque = dataclasses.replace(
+        spec, ilc=dataclasses.replace(spec.ilc, form="torque", kp=(50.0, 20.0), kd=(5.0, 2.0))
+    )
+    r = simulate(torque, iterations=5, progress=False)
+    assert r.rms_rad[-1] < r.rms_rad[0] and "N m/rad" in r.learning
+    filtered = dataclasses.replace(
+        spec, ilc=dataclasses.replace(spec.ilc, q_filter_cutoff_hz=20.0)
+    )
+    r = simulate(filtered, iterations=5, progress=False)
+    assert r.rms_rad[-1] < r.rms_rad[0] and "Q-filter at 20 Hz" in r.learning
+
+
 def test_torque_saturation_is_respected(ref_spec):
     spec = short_spec(ref_spec)
     limit = (60.0, 20.0)
