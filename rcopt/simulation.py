@@ -30,8 +30,9 @@ Between trials :class:`rcopt.ilc.AnticipatoryILC` updates the learning input. A 
 guard stops the loop with :class:`rcopt.errors.DivergenceError` when a trial's RMS error is not
 finite or exceeds ``divergence_factor`` times the first trial's.
 
-Differences to [1]: the paper simulates in MATLAB/Simulink without stating the integrator;
-rcopt fixes RK4 with the problem file's step. The plant includes the Stribeck friction of
+Differences to [1]: Section 5 of the paper simulates in MATLAB 2020a and Simscape (80
+iterations) without stating the integrator or its step; rcopt fixes RK4 with the problem
+file's step. The plant includes the Stribeck friction of
 Table 3 and the full moving-base dynamics of ERRATA 1c that Eq. (6) truncates.
 """
 
