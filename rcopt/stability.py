@@ -121,19 +121,23 @@ VERDICTS = ("monotonic", "asymptotic", "not convergent", "not analysed")
 
 @dataclass(frozen=True, kw_only=True)
 class ConfigurationCover:
-    """A grid over the joint that ``M^-1`` depends on, with a Lipschitz bound between points.
+    """A grid over the joint that ``M^-1`` depends on, with a proven bound between its points.
 
     For a planar two-link arm ``M(q) = M0 + M1 cos(theta2)`` exactly (ERRATA 1b', any centre of
-    mass and link inertia), independent of ``theta1``. Two facts make a grid sound:
+    mass and link inertia), independent of ``theta1``. Every theta2 in the range lies within
+    ``g = max_gap_rad`` of a grid point ``theta_k``; for ``|theta - theta_k| <= g``:
 
-    * ``lambda_min(M0 + c M1)`` is a concave function of ``c`` (a minimum of functions affine in
-      ``c``), so over ``c = cos(theta2)`` in ``[c_lo, c_hi]`` it is smallest at an end:
-      ``lambda_star = min(lambda_min(M(c_lo)), lambda_min(M(c_hi)))`` is a guaranteed lower bound.
-    * ``d M^-1 / d theta2 = M^-1 M1 sin(theta2) M^-1``, hence
-      ``||M^-1(a) - M^-1(b)||_2 <= L |a - b|`` with ``L = ||M1||_2 / lambda_star^2``.
+    * ``|cos theta - cos theta_k| <= d_k = |sin theta_k| g + g^2 / 2`` (Taylor, remainder
+      ``|cos| / 2 <= 1 / 2``), so ``M(theta) = M_k + (cos theta - cos theta_k) M1`` with
+      ``lambda_min(M(theta)) >= lambda_k' = lambda_min(M_k) - ||M1||_2 d_k``;
+    * ``M^-1(theta) - M^-1_k = M^-1(theta) (M_k - M(theta)) M^-1_k``, hence
 
-    Every theta2 in the range lies within ``max_gap_rad`` of a grid point, so any matrix that
-    is affine in ``M^-1`` moves by at most ``(its gain) * L * max_gap_rad`` between grid points.
+      ``||M^-1(theta) - M^-1_k||_2 <= r_k = ||M1||_2 d_k / (lambda_k' lambda_min(M_k))``.
+
+    Any matrix affine in ``M^-1`` therefore moves by at most ``(its gain) r_k`` around
+    ``theta_k``: that is how :func:`verify_lmi` proves an LMI on the whole range from its values
+    at the grid points. (``lambda_min(M0 + c M1)`` is concave in ``c``, so ``lambda_star``, its
+    smallest value over the range, is attained at an end of the range of ``cos theta2``.)
 
     Attributes
     ----------
@@ -152,8 +156,9 @@ class ConfigurationCover:
         ``M^-1`` at the grid points, 1/(kg m^2).
     lambda_star : float
         Guaranteed lower bound of ``lambda_min(M)`` over the range, kg m^2.
-    lipschitz : float
-        ``L``: bound of ``||d M^-1 / d theta2||_2`` over the range, 1/(kg m^2 rad).
+    radius : numpy.ndarray, shape (K,)
+        ``r_k``: bound of ``||M^-1(theta) - M^-1(theta_k)||_2`` for ``|theta - theta_k| <= g``,
+        1/(kg m^2).
     """
 
     joint: int
@@ -165,7 +170,7 @@ class ConfigurationCover:
     M1: np.ndarray = field(repr=False)
     Minv: np.ndarray = field(repr=False)
     lambda_star: float
-    lipschitz: float
+    radius: np.ndarray = field(repr=False)
 
     def minv_at(self, theta_rad: np.ndarray) -> np.ndarray:
         """``M^-1(theta2)``, shape (len(theta), n, n), from ``M0 + M1 cos(theta2)``."""
@@ -265,7 +270,16 @@ def configuration_cover(
             f"lambda_min(M) reaches {lam:.3g} kg m^2 over theta2 in [{lo:.3g}, {hi:.3g}] rad; "
             "expected a positive definite inertia matrix."
         )
-    lip = float(np.linalg.norm(M1, 2)) / lam**2
+    m1 = float(np.linalg.norm(M1, 2))
+    lam_k = np.linalg.eigvalsh(Mgrid)[:, 0]
+    d_k = np.abs(np.sin(grid)) * gap + 0.5 * gap**2
+    lam_near = lam_k - m1 * d_k
+    if not np.all(lam_near > 0):
+        raise InputError(
+            f"grid_step_deg = {step!r} is too coarse: M may lose definiteness between grid "
+            "points; expected a finer grid."
+        )
+    radius = m1 * d_k / (lam_near * lam_k)
     return ConfigurationCover(
         joint=1,
         theta_min_rad=lo,
@@ -276,7 +290,7 @@ def configuration_cover(
         M1=M1,
         Minv=np.linalg.inv(Mgrid),
         lambda_star=lam,
-        lipschitz=lip,
+        radius=radius,
     )
 
 
@@ -365,14 +379,15 @@ class ErrorSystem:
         return G
 
     @property
-    def between_grid_factor(self) -> float:
-        """``2 L gap``: between grid points ``A^T P + P A`` moves by at most this ``* ||P G||_2``.
+    def between_grid_factor(self) -> np.ndarray:
+        """``2 r_k``, shape (K,): near ``theta_k``, ``A^T P + P A`` moves by <= ``2 r_k ||P G||_2``.
 
         ``Delta(A^T P + P A) = Delta A^T P + P Delta A`` with
         ``P Delta A = (P G) Delta M^-1 E_tau^T``, so
-        ``||Delta(A^T P + P A)||_2 <= 2 ||P G||_2 L |theta - theta_k|`` (ConfigurationCover).
+        ``||Delta(A^T P + P A)||_2 <= 2 ||P G||_2 ||Delta M^-1||_2 <= 2 ||P G||_2 r_k``
+        (:class:`ConfigurationCover`).
         """
-        return 2.0 * self.cover.lipschitz * self.cover.max_gap_rad
+        return 2.0 * self.cover.radius
 
 
 def error_system(
@@ -453,7 +468,7 @@ class LmiVerification:
     max_eig_grid : float
         Largest eigenvalue of the LMI matrix over the solve grid.
     between_grid_bound : float
-        ``2 L gap ||P G||_2``: how much the LMI can rise between grid points (proven bound).
+        ``max_k 2 r_k ||P G||_2``: how much the LMI can rise between grid points (proven).
     max_eig_proven : float
         Largest eigenvalue of ``L(theta_k) + blkdiag(b I, 0)``, ``b = between_grid_bound``, over
         the grid: an upper
@@ -586,10 +601,10 @@ def verify_lmi(
     -----
     With ``L(theta)`` the LMI matrix, ``L`` is affine in ``A`` and only its state block
     ``A^T P + P A`` depends on theta2, with
-    ``||Delta(A^T P + P A)||_2 <= 2 ||P G||_2 ||Delta M^-1||_2 <= 2 ||P G||_2 L gap = b`` between
+    ``||Delta(A^T P + P A)||_2 <= 2 ||P G||_2 ||Delta M^-1||_2 <= 2 ||P G||_2 r_k = b_k`` between
     a point and its nearest grid point (:attr:`ErrorSystem.G`, :class:`ConfigurationCover`).
     Therefore, for every theta2 in the range,
-    ``v^T L(theta) v <= v^T (L(theta_k) + blkdiag(b I, 0)) v``, and
+    ``v^T L(theta) v <= v^T (L(theta_k) + blkdiag(b_k I, 0)) v``, and
     ``max_eig_proven < 0`` proves the LMI on the whole range, not only at the grid points.
     """
     kind = check_choice("kind", kind, ("decay", "gain"))
@@ -606,12 +621,14 @@ def verify_lmi(
     ev = np.linalg.eigvalsh(P)
     p_min, p_max = float(ev[0]), float(ev[-1])
     cond = p_max / p_min if p_min > 0 else math.inf
-    bound = system.between_grid_factor * float(np.linalg.norm(P @ system.G, 2))
-    shift = np.zeros(nx + (system.n_joints if kind == "gain" else 0))
-    shift[:nx] = bound
+    bounds = system.between_grid_factor * float(np.linalg.norm(P @ system.G, 2))  # (K,)
+    bound = float(np.max(bounds))
+    sel = np.zeros(nx + (system.n_joints if kind == "gain" else 0))
+    sel[:nx] = 1.0
     grid_L = _lmi_stack(system, system.cover.Minv, P, kind, value)
     grid_max = float(np.max(np.linalg.eigvalsh(grid_L)[:, -1]))
-    proven_max = float(np.max(np.linalg.eigvalsh(grid_L + np.diag(shift))[:, -1]))
+    shifted = grid_L + bounds[:, None, None] * np.diag(sel)[None]
+    proven_max = float(np.max(np.linalg.eigvalsh(shifted)[:, -1]))
     cover = system.cover
     n_dense = dense_factor * (cover.grid_rad.size - 1) + 1
     dense = np.linspace(cover.theta_min_rad, cover.theta_max_rad, n_dense)
@@ -680,7 +697,7 @@ def _solve(problem: Any, solver_options: dict[str, Any]) -> str:
     return str(problem.status)
 
 
-_CLARABEL_OPTIONS = {"tol_feas": 1e-9, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-9, "max_iter": 200}
+_CLARABEL_OPTIONS: dict[str, Any] = {"max_iter": 300}
 
 
 def _p_basis(nx: int, n: int, structure: str) -> np.ndarray:
@@ -730,10 +747,10 @@ def certify_decay(
 
     .. math::
 
-        A(\\theta_k)^T P + P A(\\theta_k) + 2\\alpha P \\preceq -(2 L g\\, s + m) I,
+        A(\\theta_k)^T P + P A(\\theta_k) + 2\\alpha P \\preceq -(2 r_k s + m) I,
         \\qquad I \\preceq P \\preceq \\kappa_{max} I, \\quad \\|P G\\|_2 \\le s,
 
-    at every grid point ``theta_k``; ``2 L g s`` covers the whole theta2 range between grid
+    at every grid point ``theta_k``; ``2 r_k s`` covers the whole theta2 range between grid
     points (:attr:`ErrorSystem.between_grid_factor`, :attr:`ErrorSystem.G`). A trial alpha
     counts as feasible only if Clarabel returns a solution *and* :func:`verify_lmi` passes.
     Bisection starts from ``alpha < -max Re eig A(theta_k)``, which no quadratic Lyapunov
@@ -785,8 +802,7 @@ def certify_decay(
     cons = [_lmi(Z, P_c, -eye) >> 0, _lmi(Z, -P_c, max_condition * eye) >> 0]
     norm_c = np.concatenate([_norm_coeffs(basis, system.G), np.eye(n + nx)[None]])
     cons.append(_lmi(Z, norm_c, np.zeros((n + nx, n + nx))) >> 0)
-    fac = system.between_grid_factor
-    for A in system.A_grid():
+    for A, fac in zip(system.A_grid(), system.between_grid_factor, strict=True):
         lin = np.concatenate([np.einsum("ji,bjk->bik", A, basis) + basis @ A, fac * eye[None]])
         cons.append(_lmi(Z, lin, margin * eye) + 2 * alpha * _lmi(Z, P_c, 0 * eye) << 0)
     prob = cp.Problem(cp.Minimize(0), cons)  # feasibility: a central, well-verified P
@@ -879,7 +895,7 @@ def certify_gain(
 
         \\begin{bmatrix} A(\\theta_k)^T P + P A(\\theta_k) + I & P B_w \\\\
         B_w^T P & -\\mu I \\end{bmatrix}
-        \\preceq -\\begin{bmatrix}(2 L g\\, s + m) I & 0\\\\ 0 & m I\\end{bmatrix},
+        \\preceq -\\begin{bmatrix}(2 r_k s + m) I & 0\\\\ 0 & m I\\end{bmatrix},
         \\qquad P \\succeq m I, \\quad \\|P G\\|_2 \\le s,
 
     minimising ``mu = gamma^2`` (linear, no bisection). Then
@@ -932,11 +948,11 @@ def certify_gain(
     const = np.zeros((m, m))
     const[:nx, :nx] = (1.0 + margin) * eye
     const[nx:, nx:] = margin * np.eye(n)
-    s_c = np.zeros((m, m))
-    s_c[:nx, :nx] = system.between_grid_factor * eye
     mu_c = np.zeros((m, m))
     mu_c[nx:, nx:] = -np.eye(n)
-    for A in system.A_grid():
+    for A, fac in zip(system.A_grid(), system.between_grid_factor, strict=True):
+        s_c = np.zeros((m, m))
+        s_c[:nx, :nx] = fac * eye
         lin = np.zeros((nb + 2, m, m))
         for i, E in enumerate(basis):
             lin[i, :nx, :nx] = A.T @ E + E @ A
@@ -1975,8 +1991,8 @@ def certificate_dict(report: StabilityReport) -> dict[str, Any]:
             "grid_rad": _arr(cv.grid_rad),
             "max_gap_rad": cv.max_gap_rad,
             "lambda_star": cv.lambda_star,
-            "lipschitz": cv.lipschitz,
-            "between_grid_factor": s.between_grid_factor,
+            "radius": _arr(cv.radius),
+            "between_grid_factor": _arr(s.between_grid_factor),
             "Minv_grid": _arr(cv.Minv),
             "A_grid": _arr(s.A_grid()),
         },
@@ -2043,7 +2059,8 @@ def render_markdown(report: StabilityReport, *, figure: str | None = "ilc_condit
         f"with gain {s.observer_gain.tolist()}. theta2 covered over "
         f"[{math.degrees(cv.theta_min_rad):.1f}, {math.degrees(cv.theta_max_rad):.1f}] deg on "
         f"{cv.grid_rad.size} points (gap {math.degrees(cv.max_gap_rad):.2f} deg), with "
-        f"||dM^-1/dtheta2|| <= {cv.lipschitz:.4g} (lambda_min(M) >= {cv.lambda_star:.4g} kg m^2).",
+        f"||M^-1(theta2) - M^-1(theta_k)|| <= {np.max(cv.radius):.3g} 1/(kg m^2) between grid "
+        f"points (lambda_min(M) >= {cv.lambda_star:.4g} kg m^2).",
         "",
         "| LMI | P | result | solver | verified | min eig P | cond P | max eig (proven) |"
         " max eig (dense) |",
