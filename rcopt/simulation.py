@@ -127,7 +127,20 @@ def _compile(function: ca.Function, cflags: tuple[str, ...]) -> tuple[ca.Functio
         "\0".join([code, cc, *cflags, ca.__version__]).encode()
     ).hexdigest()[:20]
     folder = cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK):
+            raise PermissionError(f"{folder} is not writable")
+    except OSError as err:
+        fallback = Path(tempfile.gettempdir()) / f"rcopt-cache-{os.getuid()}"
+        warnings.warn(
+            f"rcopt.simulation: cache folder {folder} unusable ({err}); using {fallback}. "
+            "Set $RCOPT_CACHE_DIR to a writable folder.",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        folder = fallback
+        folder.mkdir(parents=True, exist_ok=True)
     so_path = folder / f"{base}_{key}.so"
     if not so_path.exists():
         c_path = folder / f"{base}_{key}.c"

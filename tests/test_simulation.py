@@ -291,6 +291,17 @@ def test_observer_off_torque_form_and_q_filter(ref_spec):
     assert r.rms_rad[-1] < r.rms_rad[0] and "Q-filter at 20 Hz" in r.learning
 
 
+def test_unwritable_cache_dir_falls_back_to_temp(ref_spec, tmp_path, monkeypatch):
+    if sim.find_compiler() is None:
+        pytest.skip("no C compiler")
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("RCOPT_CACHE_DIR", str(blocker / "cache"))
+    with pytest.warns(RuntimeWarning, match="unusable"):
+        r = simulate(short_spec(ref_spec, 0.05), iterations=1, progress=False)
+    assert r.backend == "compiled"
+
+
 def test_torque_saturation_is_respected(ref_spec):
     spec = short_spec(ref_spec)
     limit = (60.0, 20.0)
