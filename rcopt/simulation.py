@@ -89,6 +89,9 @@ CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
 
 _VM_WARNED = False
 
+#: RMS error (rad) below which the first trial counts as this value in the divergence guard.
+_RMS_FLOOR = 1e-12
+
 # --------------------------------------------------------------------------------------------
 # Compiler and cache
 # --------------------------------------------------------------------------------------------
@@ -1072,8 +1075,10 @@ def simulate(
             is_first = i == 1
             is_last = i == n_trials
             rms1 = metrics["rms"][0]
+            # a floor of 1e-12 rad keeps a perfect first trial from tripping on round-off
+            rms_ref = max(rms1, _RMS_FLOOR)
             diverged = not np.isfinite(rms) or (
-                i > 1 and rms > spec.ilc.divergence_factor * rms1
+                i > 1 and rms > spec.ilc.divergence_factor * rms_ref
             )
             if is_first or is_last or diverged:
                 signals = TrialSignals(
@@ -1086,7 +1091,7 @@ def simulate(
                     first = signals
                 last = signals
             if diverged:
-                growth = rms / rms1 if np.isfinite(rms) else float("nan")
+                growth = rms / rms_ref if np.isfinite(rms) else float("nan")
                 what = (
                     f"RMS error {rms:.3g} rad is {growth:.3g} times the first trial's "
                     f"{rms1:.3g} rad (bound: [ilc].divergence_factor = "
