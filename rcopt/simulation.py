@@ -357,6 +357,18 @@ class ClosedLoopRollout:
         The compiled shared library.
     build_s : float
         Time spent building (and, on a cache miss, compiling), s.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from rcopt.dynamics import planar_arm
+    >>> arm = planar_arm([5.0, 3.0], [1.0, 1.0])
+    >>> r = ClosedLoopRollout(arm, arm, observer_form="A", n_steps=10, sample_time_s=1e-3,
+    ...                       backend="vm")
+    >>> params = np.array([100.0, 100.0, 20.0, 20.0, 40.0, 40.0])  # Kp, Kd, K
+    >>> x, sig, sums = r.run(np.zeros(6), np.zeros((4, 11)), np.zeros((10, 24)), params)
+    >>> x.shape, sig.shape, sums.shape
+    ((11, 6), (10, 11), (10,))
     """
 
     def __init__(
