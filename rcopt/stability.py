@@ -128,11 +128,12 @@ class ConfigurationCover:
     ``g = max_gap_rad`` of a grid point ``theta_k``; for ``|theta - theta_k| <= g``:
 
     * ``|cos theta - cos theta_k| <= d_k = |sin theta_k| g + g^2 / 2`` (Taylor, remainder
-      ``|cos| / 2 <= 1 / 2``), so ``M(theta) = M_k + (cos theta - cos theta_k) M1`` with
-      ``lambda_min(M(theta)) >= lambda_k' = lambda_min(M_k) - ||M1||_2 d_k``;
-    * ``M^-1(theta) - M^-1_k = M^-1(theta) (M_k - M(theta)) M^-1_k``, hence
+      ``|cos| / 2 <= 1 / 2``), and ``M(theta) = M_k + (cos theta - cos theta_k) M1``;
+    * with ``D = M^-1(theta) - M^-1_k = -(M^-1_k + D) (M(theta) - M_k) M^-1_k``,
+      ``||D|| <= d_k a_k + d_k b_k ||D||`` where ``a_k = ||M^-1_k M1 M^-1_k||_2`` and
+      ``b_k = ||M1 M^-1_k||_2``; hence, when ``d_k b_k < 1`` (checked),
 
-      ``||M^-1(theta) - M^-1_k||_2 <= r_k = ||M1||_2 d_k / (lambda_k' lambda_min(M_k))``.
+      ``||M^-1(theta) - M^-1_k||_2 <= r_k = d_k a_k / (1 - d_k b_k)``.
 
     Any matrix affine in ``M^-1`` therefore moves by at most ``(its gain) r_k`` around
     ``theta_k``: that is how :func:`verify_lmi` proves an LMI on the whole range from its values
@@ -270,16 +271,16 @@ def configuration_cover(
             f"lambda_min(M) reaches {lam:.3g} kg m^2 over theta2 in [{lo:.3g}, {hi:.3g}] rad; "
             "expected a positive definite inertia matrix."
         )
-    m1 = float(np.linalg.norm(M1, 2))
-    lam_k = np.linalg.eigvalsh(Mgrid)[:, 0]
+    Minv = np.linalg.inv(Mgrid)
+    a_k = np.linalg.norm(Minv @ M1 @ Minv, ord=2, axis=(1, 2))
+    b_k = np.linalg.norm(M1[None] @ Minv, ord=2, axis=(1, 2))
     d_k = np.abs(np.sin(grid)) * gap + 0.5 * gap**2
-    lam_near = lam_k - m1 * d_k
-    if not np.all(lam_near > 0):
+    if not np.all(d_k * b_k < 1.0):
         raise InputError(
-            f"grid_step_deg = {step!r} is too coarse: M may lose definiteness between grid "
-            "points; expected a finer grid."
+            f"grid_step_deg = {step!r} is too coarse: the bound between grid points needs "
+            "d_k ||M1 M^-1_k|| < 1; expected a finer grid."
         )
-    radius = m1 * d_k / (lam_near * lam_k)
+    radius = d_k * a_k / (1.0 - d_k * b_k)
     return ConfigurationCover(
         joint=1,
         theta_min_rad=lo,
@@ -288,7 +289,7 @@ def configuration_cover(
         max_gap_rad=gap,
         M0=M0,
         M1=M1,
-        Minv=np.linalg.inv(Mgrid),
+        Minv=Minv,
         lambda_star=lam,
         radius=radius,
     )
@@ -571,7 +572,7 @@ def verify_lmi(
     kind: str,
     alpha: float | None = None,
     gamma: float | None = None,
-    margin: float = 1e-7,
+    margin: float = 1e-8,
     dense_factor: int = 10,
 ) -> LmiVerification:
     """Re-check an LMI certificate in numpy: positive ``P`` and negative LMI over the whole range.
