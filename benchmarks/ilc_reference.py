@@ -15,9 +15,11 @@ Usage::
 
 ``wall_s`` is the trial loop (rollouts, metrics, learning updates, 80 trials); the one-off build
 (CasADi graph, and gcc on a cache miss) is ``build_s``. With ``--repeat R`` the fastest of R
-runs is reported for rcopt and for the C loop (the machine may be shared); the scipy baseline
-runs once. ``--scipy-trials N`` runs the baseline for N trials and scales its time to 80
-(its cost per trial is nearly constant); the default runs all 80.
+runs is reported; with ``--compare``, rcopt and the C loop run alternately R times (default 5,
+the machine may be shared) and both the ratio of the fastest runs and the spread of the
+pairwise ratios are reported; the scipy baseline runs once. ``--scipy-trials N`` runs the
+baseline for N trials only and scales its time to 80; its first trials are its cheapest (the
+held u_l has few jumps yet), so this understates the speed-up. The default runs all 80.
 """
 
 from __future__ import annotations
@@ -65,9 +67,14 @@ def compare(n_trials: int = 80, *, repeat: int = 3, scipy_trials: int | None = N
     import ilc_c_loop
     import ilc_scipy_baseline
 
-    ours = run(n_trials, repeat=repeat)
-    c_runs = [ilc_c_loop.run(n_trials) for _ in range(max(1, repeat))]
+    # rcopt and the C loop alternate, so that a change in the machine's load hits both
+    ours_runs, c_runs = [], []
+    for _ in range(max(1, repeat)):
+        ours_runs.append(run(n_trials))
+        c_runs.append(ilc_c_loop.run(n_trials))
+    ours = min(ours_runs, key=lambda d: d["wall_s"])
     c = min(c_runs, key=lambda d: d["wall_s"])
+    pair_ratios = [o["wall_s"] / cc["wall_s"] for o, cc in zip(ours_runs, c_runs, strict=True)]
     k = n_trials if scipy_trials is None else min(int(scipy_trials), n_trials)
     sp = ilc_scipy_baseline.run(k)
     sp_wall_80 = sp["wall_s"] * n_trials / k
@@ -85,6 +92,12 @@ def compare(n_trials: int = 80, *, repeat: int = 3, scipy_trials: int | None = N
         },
         "speedup_vs_scipy": sp_wall_80 / ours["wall_s"],
         "ratio_to_c_loop": ours["wall_s"] / c["wall_s"],
+        "ratio_to_c_loop_per_pair": {
+            "min": min(pair_ratios),
+            "median": float(np.median(pair_ratios)),
+            "max": max(pair_ratios),
+            "pairs": len(pair_ratios),
+        },
         "max_rel_rms_diff_vs_c_loop": float(
             np.max(np.abs(r_ours / np.asarray(c["rms_per_trial"]) - 1))
         ),
@@ -104,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scipy-trials", type=int, default=None, help="scipy trials to measure")
     args = ap.parse_args(argv)
     if args.compare:
-        out = compare(args.trials, repeat=max(args.repeat, 3), scipy_trials=args.scipy_trials)
+        out = compare(args.trials, repeat=max(args.repeat, 5), scipy_trials=args.scipy_trials)
     else:
         out = run(args.trials, repeat=args.repeat)
     print(json.dumps(out))

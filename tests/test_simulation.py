@@ -152,7 +152,7 @@ def test_at_least_50x_faster_than_scipy_baseline(ref_spec):
 @pytest.mark.slow
 def test_benchmark_compare_side_by_side():
     """The full comparison of benchmarks/ilc_reference.py --compare (about 90 s)."""
-    out = _bench_module("ilc_reference").compare(80, repeat=3)
+    out = _bench_module("ilc_reference").compare(80, repeat=5)
     assert out["speedup_vs_scipy"] >= 50
     assert out["max_rel_rms_diff_vs_c_loop"] < 1e-10
     assert out["ratio_to_c_loop"] < 3  # goal 1.5; measured about 1 (docs/benchmarks.md)
