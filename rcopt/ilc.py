@@ -19,9 +19,9 @@ with :math:`e = q_r - q`, :math:`\\delta = \\operatorname{round}(\\Delta/h)` sam
 Differences to [1]: Eq. (18) has u_{l,(i+1)} on both sides; rcopt implements the intended
 update of ERRATA 3. ERRATA writes e = q - q_d and minus signs; rcopt's e = q_r - q gives the
 same law with plus signs. The scaling matrix is the nominal M_n evaluated on the reference
-q_r(t_k) (a table fixed over the trials) rather than on the measured q(t), which makes
-u_l a pure feedforward signal; ERRATA's exact lifted map holds for either choice up to the
-tracking error.
+q_r(t_k) (a table fixed over the trials, as issue 4 specifies) rather than on the measured
+q(t), which makes u_l a pure feedforward signal. ERRATA's lifted map w -> e is exact for
+M(q(t)); with M_n(q_r) it holds up to the factor M_n(q)^-1 M_n(q_r) = I + O(|e|).
 """
 
 from __future__ import annotations
