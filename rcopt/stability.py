@@ -2105,12 +2105,14 @@ def render_markdown(report: StabilityReport, *, figure: str | None = "ilc_condit
 
 def plot_ilc_condition(ilc: IlcAnalysis, path: str | Path) -> Path:
     """Plot ``|Q| |1 - e^{jw Delta} H|`` against frequency with the bound 1, per joint (PNG)."""
-    import matplotlib
+    # The Agg canvas directly, without pyplot: no global state, no GUI backend, faster import.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7.0, 4.0))
+    fig = Figure(figsize=(7.0, 4.0))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.13, top=0.91)
     if ilc.analysed and ilc.omega_rad_s.size:
         w = ilc.omega_rad_s
         keep = w > 0
@@ -2119,8 +2121,8 @@ def plot_ilc_condition(ilc: IlcAnalysis, path: str | Path) -> Path:
                 w[keep], row[keep], label=f"joint {j + 1}", lw=1.5, ls="-" if j == 0 else "--"
             )
         ax.axhline(1.0, color="k", lw=1.0, label="bound 1")
-        ax.set_xlabel("frequency w, rad/s")
-        ax.set_ylabel("|Q| |1 - e^{jw Delta} H(e^{jwh})|")
+        ax.set_xlabel(r"frequency $\omega$, rad/s")
+        ax.set_ylabel(r"$|Q|\,|1 - e^{j\omega\Delta} H(e^{j\omega h})|$")
         q = (
             "no Q-filter"
             if ilc.q_filter_cutoff_hz is None
@@ -2131,10 +2133,8 @@ def plot_ilc_condition(ilc: IlcAnalysis, path: str | Path) -> Path:
         ax.legend()
     else:
         ax.text(0.5, 0.5, "ILC not analysed", ha="center", va="center", transform=ax.transAxes)
-    fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.savefig(path, dpi=100)
     return path
 
 
