@@ -1856,12 +1856,20 @@ def stability_report(system: ErrorSystem, ilc: IlcAnalysis, *, task: str = "") -
 
 
 def _theta_range(spec: ProblemSpec) -> tuple[float, float] | None:
+    """theta2's range from ``[design.limits]`` (None: all of [-pi, pi]).
+
+    Only a range inside [-pi, pi] is used as given; anything reaching beyond it is replaced by
+    [-pi, pi], which covers every configuration (M depends on cos theta2 only), so the cover is
+    never smaller than the joint's range.
+    """
     lim = spec.design.limits
-    lo = -math.pi if lim.position_min_rad is None else float(lim.position_min_rad[1])
-    hi = math.pi if lim.position_max_rad is None else float(lim.position_max_rad[1])
     if lim.position_min_rad is None and lim.position_max_rad is None:
         return None
-    return (max(lo, -math.pi), min(hi, math.pi))
+    lo = -math.pi if lim.position_min_rad is None else float(lim.position_min_rad[1])
+    hi = math.pi if lim.position_max_rad is None else float(lim.position_max_rad[1])
+    if lo < -math.pi or hi > math.pi or not hi > lo:
+        return None
+    return (lo, hi)
 
 
 def verify_problem(spec: ProblemSpec, *, grid_step_deg: float = 5.0) -> StabilityReport:

@@ -320,6 +320,28 @@ def test_long_horizon_uses_no_dense_eigendecomposition(monkeypatch):
         assert r.n_samples == 4000 and len(r.joints) == 2 and r.convergent
 
 
+def test_docstring_examples_run():
+    import doctest
+
+    result = doctest.testmod(st, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 10 and result.failed == 0
+
+
+def test_theta_range_from_the_problem_limits():
+    import dataclasses
+
+    spec = load_problem(resolve_task("painting"))
+    assert st._theta_range(spec) is None  # no position limits: all of [-pi, pi]
+    limits = dataclasses.replace(
+        spec.design.limits, position_min_rad=(-3.0, 0.1), position_max_rad=(3.0, 2.5)
+    )
+    inside = dataclasses.replace(spec, design=dataclasses.replace(spec.design, limits=limits))
+    assert st._theta_range(inside) == (0.1, 2.5)
+    limits = dataclasses.replace(limits, position_max_rad=(3.0, 5.0))  # beyond pi: all of it
+    beyond = dataclasses.replace(spec, design=dataclasses.replace(spec.design, limits=limits))
+    assert st._theta_range(beyond) is None
+
+
 def test_ilc_inputs_and_torque_form():
     with pytest.raises(InputError, match="whole number of samples"):
         st.ilc_convergence(100, 20, 100, 20, sample_time_s=1e-3, duration_s=1.0, Delta_s=1.5e-3)
