@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter
 
 from rcopt._validation import check_choice, check_scalar, check_vector
 from rcopt.errors import InputError
@@ -88,6 +87,9 @@ def q_filter(u: np.ndarray, cutoff_hz: float, sample_time_s: float) -> np.ndarra
     >>> np.allclose(q_filter(np.ones(50), 20.0, 1e-3), 1.0)
     True
     """
+    # scipy.signal takes about 1.5 s to import; load it only when a filter is applied.
+    from scipy.signal import lfilter
+
     a = q_filter_pole(cutoff_hz, sample_time_s)
     x = np.asarray(u, dtype=float)
     b, den = [1.0 - a], [1.0, -a]
