@@ -689,12 +689,21 @@ def _spectral_abscissa(system: ErrorSystem) -> float:
 
 
 def _solve(problem: Any, solver_options: dict[str, Any]) -> str:
+    """Solve with Clarabel and return cvxpy's status string (never raises on solver failure).
+
+    cvxpy's "solution may be inaccurate" warning is silenced: the status is recorded in the
+    certificate, and the numpy verification, not the status, decides.
+    """
+    import warnings
+
     import cvxpy as cp
 
-    try:
-        problem.solve(solver=cp.CLARABEL, **solver_options)
-    except cp.error.SolverError as err:
-        return f"solver_error: {err}"
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+        try:
+            problem.solve(solver=cp.CLARABEL, **solver_options)
+        except cp.error.SolverError as err:
+            return f"solver_error: {err}"
     return str(problem.status)
 
 
