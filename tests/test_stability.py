@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hst
 from scipy.integrate import solve_ivp
 
 from rcopt import stability as st
@@ -95,6 +97,30 @@ def test_cover_matches_the_arm_and_its_bound_holds_between_grid_points():
         assert np.all(true <= cover.radius)
         assert np.max(cover.radius) < 2 * np.max(true)
     assert cover.lambda_star <= np.min(np.linalg.eigvalsh(M_ref)[:, 0]) + 1e-12
+
+
+@settings(max_examples=15, deadline=None, derandomize=True)
+@given(
+    masses=hst.tuples(hst.floats(0.5, 8.0), hst.floats(0.2, 6.0)),
+    lengths=hst.tuples(hst.floats(0.3, 1.5), hst.floats(0.3, 1.5)),
+    com_frac=hst.tuples(hst.floats(0.1, 1.0), hst.floats(0.1, 1.0)),
+    inertias=hst.tuples(hst.floats(0.0, 3.0), hst.floats(0.0, 3.0)),
+    step=hst.floats(0.5, 8.0),
+)
+def test_cover_bound_holds_for_any_two_link_arm(masses, lengths, com_frac, inertias, step):
+    arm = planar_arm(
+        masses,
+        lengths,
+        com=[f * l for f, l in zip(com_frac, lengths, strict=True)],
+        inertias=inertias,
+    )
+    cover = st.configuration_cover(arm, grid_step_deg=step)
+    theta = np.random.default_rng(RNG_SEED).uniform(-math.pi, math.pi, 300)
+    k = np.argmin(np.abs(theta[:, None] - cover.grid_rad[None]), axis=1)
+    dist = np.linalg.norm(cover.minv_at(theta) - cover.Minv[k], ord=2, axis=(1, 2))
+    assert np.all(dist <= cover.radius[k] * (1 + 1e-9) + 1e-15)
+    M = np.array([np.asarray(arm.M([0.3, t])) for t in theta[:20]])
+    np.testing.assert_allclose(cover.minv_at(theta[:20]), np.linalg.inv(M), rtol=1e-10)
 
 
 def test_cover_rejects_what_it_cannot_cover():
