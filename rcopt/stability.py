@@ -65,7 +65,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.signal import lfilter
 from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator, eigs
 
 from rcopt._validation import check_choice, check_scalar, check_vector
@@ -1112,6 +1111,8 @@ class _Lifted:
         return np.bincount(self.idx[self.valid], weights=y[self.valid], minlength=self.n)
 
     def _ftf(self, v: np.ndarray) -> np.ndarray:
+        from scipy.signal import lfilter  # lazily: importing scipy.signal costs about 1.5 s
+
         y = lfilter(self.b, self.den, v)
         return lfilter(self.b, self.den, y[::-1])[::-1]
 
