@@ -19,15 +19,19 @@ moves :math:`s(u) = 10u^3 - 15u^4 + 6u^5`.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import casadi as ca
 import numpy as np
 
 from rcopt._validation import check_choice, check_scalar, check_vector
-from rcopt.errors import InputError
+from rcopt.dynamics import arm_from_parameters
+from rcopt.errors import InputError, SolverError
 from rcopt.problem import PLACEMENTS, SPLINE_METHODS, JointPathSpec, PathSpec, ProblemSpec
+from rcopt.splines import interpolate, interpolate_symbolic
 
 __all__ = [
     "Reference",
@@ -244,6 +248,40 @@ def sample_path(path: PathSpec, t: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True, kw_only=True)
+class DesignObjective:
+    """The terms of the reference-design objective (all evaluated the same way for every
+    placement, so that placements compare)."""
+
+    path_error: float
+    """Importance-weighted mean squared tool-tip error against the timed path, m^2:
+    sum over parts of importance_p * mean |tip(q_r(t)) - p_d(t)|^2."""
+    jerk: float
+    """Integrated squared joint jerk, sum over joints of int (d^3 q_r/dt^3)^2 dt, rad^2/s^5."""
+    duration: float
+    """Duration of the reference, s."""
+    total: float
+    """w_path * path_error + w_jerk * jerk + w_duration * duration (``[design.weights]``)."""
+    max_waypoint_error_m: float
+    """Largest distance of the tool tip from a process waypoint at its time, m."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SolverStats:
+    """How IPOPT did on a design NLP."""
+
+    success: bool
+    """True when IPOPT reports success."""
+    status: str
+    """IPOPT's return_status."""
+    iterations: int
+    """IPOPT iterations."""
+    wall_s: float
+    """Wall time of the solve, s."""
+    initial_objective: float
+    """Objective at the starting point."""
+
+
 @dataclass(frozen=True)
 class ReferenceDesign:
     """A designed joint reference and how it was made.
@@ -259,11 +297,15 @@ class ReferenceDesign:
     joint_points : numpy.ndarray, shape (n_knots, n_joints)
         Joint waypoints at the knots, rad.
     task_points : numpy.ndarray or None, shape (n_knots, 2)
-        Tool-tip waypoints at the knots, m (None for a joint path).
+        Tool-tip positions at the knots, m (None for a joint path).
     part_bounds_s : numpy.ndarray, shape (4,) or None
         Start of approach, process, retract and the end, s.
     trajectory : Reference
         The reference itself, ``trajectory(t, nu)``.
+    objective : DesignObjective or None
+        The objective's terms (None for a joint path).
+    solver : SolverStats or None
+        IPOPT's report when the design NLP was solved, else None.
     """
 
     method: str
@@ -273,6 +315,13 @@ class ReferenceDesign:
     task_points: np.ndarray | None
     part_bounds_s: np.ndarray | None
     trajectory: Any
+    objective: DesignObjective | None = None
+    solver: SolverStats | None = None
+
+    @property
+    def duration_s(self) -> float:
+        """Duration of the reference, s."""
+        return float(self.knot_times[-1] - self.knot_times[0])
 
 
 def _joint_path_design(jp: JointPathSpec) -> ReferenceDesign:
@@ -288,24 +337,467 @@ def _joint_path_design(jp: JointPathSpec) -> ReferenceDesign:
     )
 
 
+def _process_corner_times(path: PathSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Times at which the timed path passes the process waypoints, and those waypoints."""
+    w = np.asarray(path.waypoints, dtype=float)
+    a, b = path.parts
+    proc = w[a : b + 1]
+    seg = np.linalg.norm(np.diff(proc, axis=0), axis=1)
+    frac = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-300)
+    t0 = path.durations_s[0]
+    return t0 + frac * path.durations_s[1], proc
+
+
+def _timed_path_expr(path: PathSpec, t: Any) -> tuple[Any, Any]:
+    """The timed task path p_d(t) (constant speed within each part) as CasADi expressions.
+
+    Piecewise linear in t between the times at which the path passes its waypoints, so that
+    the path error stays differentiable in the (moving) sample times.
+    """
+    w = np.asarray(path.waypoints, dtype=float)
+    a, b = path.parts
+    bounds = np.concatenate([[0.0], np.cumsum(path.durations_s)])
+    times = []
+    for p, (lo, hi) in enumerate(((0, a), (a, b), (b, len(w) - 1))):
+        seg = np.linalg.norm(np.diff(w[lo : hi + 1], axis=0), axis=1)
+        frac = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-300)
+        tp = bounds[p] + frac * (bounds[p + 1] - bounds[p])
+        times.append(tp if p == 0 else tp[1:])
+    tw = np.concatenate(times)  # one time per waypoint
+    x = w[0, 0] + 0 * t
+    y = w[0, 1] + 0 * t
+    for k in range(len(w) - 1):
+        dt = tw[k + 1] - tw[k]
+        if dt <= 0:
+            continue
+        r = ca.fmin(ca.fmax((t - tw[k]) / dt, 0), 1)
+        x = x + r * (w[k + 1, 0] - w[k, 0])
+        y = y + r * (w[k + 1, 1] - w[k, 1])
+    return x, y
+
+
+def _powers(s: Any, K: int) -> Any:
+    return ca.vertcat(*[s**j for j in range(K + 1)])
+
+
+class _DesignModel:
+    """The design NLP's expressions for one problem, method and knot count (built once).
+
+    The reference is sampled at fixed fractions of every segment (``samples_per_segment``),
+    so the samples move with the knots and no segment search is needed. The graph is MX at
+    the top with three SX functions inside: the spline coefficients of (knots, points), one
+    segment's contributions (mapped over the segments) and the process-waypoint errors. That
+    keeps IPOPT's exact Hessian cheap to build: each SX piece has few inputs.
+    """
+
+    samples_per_segment = 6
+
+    def __init__(self, spec: ProblemSpec, method: str, n_knots: int) -> None:
+        path = spec.path
+        assert path is not None
+        self.spec = spec
+        self.method = method
+        self.n_knots = n_knots
+        n = spec.n_joints
+        n_seg = n_knots - 1
+        self.bounds = np.concatenate([[0.0], np.cumsum(path.durations_s)])
+        self.tau_c, self.corners = _process_corner_times(path)
+        imp = np.asarray(spec.trajectory.importance, dtype=float)
+        dur = np.asarray(path.durations_s, dtype=float)
+        arm = arm_from_parameters(spec.robot.parameters())
+
+        # 1. Spline coefficients: (tau, Q, sigma) -> C, segments side by side (K+1, N n).
+        tau = ca.SX.sym("tau", n_knots)  # knot times on the nominal time axis, s
+        Q = ca.SX.sym("Q", n_knots, n)  # joint points at the knots, rad
+        sigma = ca.SX.sym("sigma")  # time scale: the reference takes sigma * T
+        traj = interpolate_symbolic(sigma * tau, Q, method, bc="clamped", v0=0.0, vT=0.0)
+        K = traj.coefficients[0].shape[0] - 1
+        coef_fn = ca.Function(
+            "design_coefficients",
+            [tau, Q, sigma],
+            [ca.horzcat(*traj.coefficients)],
+            ["tau", "Q", "sigma"],
+            ["C"],
+        )
+
+        # 2. One segment: (c, tau_a, tau_b, sigma) -> contributions.
+        ns = self.samples_per_segment
+        sfrac = (np.arange(ns) + 0.5) / ns
+        j = np.arange(K + 1)
+        S0 = sfrac[:, None] ** j[None, :]
+        S1 = np.where(j >= 1, j * sfrac[:, None] ** np.maximum(j - 1, 0), 0.0)
+        S2 = np.where(j >= 2, j * (j - 1) * sfrac[:, None] ** np.maximum(j - 2, 0), 0.0)
+        c = ca.SX.sym("c", K + 1, n)
+        ta = ca.SX.sym("tau_a")
+        tb = ca.SX.sym("tau_b")
+        sg = ca.SX.sym("sigma")
+        h = sg * (tb - ta)
+        q = ca.mtimes(ca.DM(S0), c)  # (ns, n)
+        dq = ca.mtimes(ca.DM(S1), c) / h
+        ddq = ca.mtimes(ca.DM(S2), c) / h**2
+        t_nom = ta + ca.DM(sfrac) * (tb - ta)
+        px, py = _timed_path_expr(path, t_nom)
+        path_err = 0
+        torques = []
+        for k in range(ns):
+            tip = arm.tip(q[k, :].T)
+            e2 = (tip[0] - px[k]) ** 2 + (tip[1] - py[k]) ** 2
+            tk = t_nom[k]
+            wk = ca.if_else(
+                tk < self.bounds[1],
+                imp[0] / dur[0],
+                ca.if_else(tk < self.bounds[2], imp[1] / dur[1], imp[2] / dur[2]),
+            )
+            # Mean over the part: int e^2 dt / T_p on the nominal time axis.
+            path_err = path_err + wk * e2 * (tb - ta) / ns
+            torques.append(arm.inverse_dynamics(q[k, :].T, dq[k, :].T, ddq[k, :].T))
+        # Exact integrated squared jerk: on a segment, d^3q/dt^3 = h^-3 d^3p/ds^3, so
+        # int jerk^2 dt = h^-5 int_0^1 (d^3p/ds^3)^2 ds, a quadratic form in the coefficients.
+        jerk = ca.SX(0)
+        if K >= 3:
+            idx = np.arange(3, K + 1)
+            fall = (idx * (idx - 1) * (idx - 2)).astype(float)
+            powers = idx - 3
+            H = 1.0 / (powers[:, None] + powers[None, :] + 1.0)
+            d = c[3:, :] * ca.repmat(ca.DM(fall), 1, n)
+            jerk = ca.sum2(ca.sum1(d * ca.mtimes(ca.DM(H), d))) / h**5
+        seg_fn = ca.Function(
+            "design_segment",
+            [c, ta, tb, sg],
+            [path_err, jerk, ca.vec(dq), ca.vec(ddq), ca.vertcat(*torques)],
+            ["c", "tau_a", "tau_b", "sigma"],
+            ["path_error", "jerk", "dq", "ddq", "torque"],
+        )
+
+        # 3. Process waypoints at their times (a segment search for these few points only).
+        Csym = ca.SX.sym("C", K + 1, n_seg * n)
+        corner_err = []
+        for tc, wc in zip(self.tau_c, self.corners, strict=True):
+            qc = 0
+            for m in range(n_seg):
+                lo, hi = tau[m], tau[m + 1]
+                inside = ca.logic_and(tc >= lo, tc < hi) if m < n_seg - 1 else (tc >= lo)
+                sc = (tc - lo) / (hi - lo)
+                cm = Csym[:, m * n : (m + 1) * n]
+                qc = qc + ca.if_else(inside, 1, 0) * ca.mtimes(_powers(sc, K).T, cm)
+            corner_err.append(arm.tip(qc.T) - ca.DM(wc))
+        corner_fn = ca.Function(
+            "design_waypoints", [tau, Csym], [ca.vertcat(*corner_err)], ["tau", "C"], ["error"]
+        )
+
+        self.coef_fn, self.seg_fn, self.corner_fn = coef_fn, seg_fn, corner_fn
+        self.arm = arm
+        self.K = K
+        tau_x = ca.MX.sym("tau", n_knots)
+        Q_x = ca.MX.sym("Q", n_knots, n)
+        sigma_x = ca.MX.sym("sigma")
+        self.n_samples = n_seg * ns
+        self.terms = ca.Function(
+            "design_terms",
+            [tau_x, Q_x, sigma_x],
+            self.outputs(tau_x, Q_x, sigma_x),
+            ["tau", "Q", "sigma"],
+            ["J", "path_error", "jerk", "corner_error", "dq", "ddq", "torque"],
+        )
+        # Bounds vectors for dq/ddq (per segment: ns samples of joint 0, then joint 1, ...)
+        # and torque (per segment: sample-major, joints inner).
+        self.joint_of_dq = np.tile(np.repeat(np.arange(n), ns), n_seg)
+        self.joint_of_torque = np.tile(np.arange(n), ns * n_seg)
+
+    def outputs(self, tau: Any, Q: Any, sigma: Any, *, fixed_knots: bool = False) -> list[Any]:
+        """[J, path_error, jerk, corner_error, dq, ddq, torque] as expressions.
+
+        With ``fixed_knots`` (numeric ``tau`` and ``sigma``), the spline coefficients are a
+        linear map of the joint points, evaluated once numerically: the graph IPOPT
+        differentiates is then only the segment terms.
+        """
+        n = self.spec.n_joints
+        n_seg = self.n_knots - 1
+        if fixed_knots:
+            Qs = ca.SX.sym("Q", self.n_knots, n)
+            Cs = ca.vec(self.coef_fn(ca.DM(tau), Qs, ca.DM(sigma)))
+            A = ca.evalf(ca.jacobian(Cs, ca.vec(Qs)))
+            b = ca.evalf(ca.substitute(Cs, ca.vec(Qs), ca.DM.zeros(Qs.numel())))
+            C = ca.reshape(ca.mtimes(A, ca.vec(Q)) + b, self.K + 1, n_seg * n)
+        else:
+            C = self.coef_fn(tau, Q, sigma)
+        tau_row = ca.reshape(tau, 1, self.n_knots)
+        mapped = self.seg_fn.map(n_seg)
+        pe, jk, dqs, ddqs, trq = mapped(C, tau_row[:, :-1], tau_row[:, 1:], sigma)
+        path_error = ca.sum2(pe)
+        jerk_total = ca.sum2(jk)
+        w = self.spec.design.weights
+        T = self.spec.duration_s
+        total = w.path_error * path_error + w.jerk * jerk_total + w.duration * sigma * T
+        if fixed_knots:
+            # Known segments: each waypoint's joint value is a fixed combination of C.
+            tk = np.asarray(tau, dtype=float).ravel() * float(sigma)
+            errs = []
+            for tc, wc in zip(self.tau_c * float(sigma), self.corners, strict=True):
+                m = int(np.clip(np.searchsorted(tk, tc, side="right") - 1, 0, n_seg - 1))
+                sc = (tc - tk[m]) / (tk[m + 1] - tk[m])
+                qc = ca.mtimes(ca.DM(sc ** np.arange(self.K + 1)).T, C[:, m * n : (m + 1) * n])
+                errs.append(self.arm.tip(qc.T) - ca.DM(wc))
+            corner = ca.vertcat(*errs)
+        else:
+            corner = self.corner_fn(tau, C)
+        return [
+            total,
+            path_error,
+            jerk_total,
+            corner,
+            ca.vec(dqs),
+            ca.vec(ddqs),
+            ca.vec(trq),
+        ]
+
+    def objective(self, tau: np.ndarray, Q: np.ndarray, sigma: float) -> DesignObjective:
+        out = self.terms(tau, Q, sigma)
+        ce = np.asarray(out[3]).reshape(-1, 2)
+        return DesignObjective(
+            path_error=float(out[1]),
+            jerk=float(out[2]),
+            duration=float(sigma * self.spec.duration_s),
+            total=float(out[0]),
+            max_waypoint_error_m=float(np.max(np.linalg.norm(ce, axis=1))),
+        )
+
+
+def _initial_points(spec: ProblemSpec, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    path = spec.path
+    assert path is not None
+    x = sample_path(path, tau)
+    l1, l2 = spec.robot.lengths
+    return x, ik_two_link(x, l1, l2, elbow=path.elbow, label="knot point")
+
+
+def _solve_design(
+    model: _DesignModel,
+    tau0: np.ndarray,
+    Q0: np.ndarray,
+    *,
+    free_knots: bool,
+    part_of_knot: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float, SolverStats]:
+    """Solve the design NLP from (tau0, Q0); knot times free within their parts if asked."""
+    spec = model.spec
+    n = spec.n_joints
+    N1 = model.n_knots
+    free_T = spec.design.free_duration
+    # Decision variables: interior joint points; interior knot times (optimized); sigma.
+    Q_free = ca.MX.sym("Q_free", N1 - 2, n)
+    xs = [ca.vec(Q_free)]
+    x0 = [Q0[1:-1, :].ravel(order="F")]
+    lim = spec.design.limits
+    lo_q = -np.inf if lim.position_min_rad is None else np.asarray(lim.position_min_rad)
+    hi_q = np.inf if lim.position_max_rad is None else np.asarray(lim.position_max_rad)
+    lbx = [np.repeat(np.broadcast_to(lo_q, (n,)), N1 - 2)]
+    ubx = [np.repeat(np.broadcast_to(hi_q, (n,)), N1 - 2)]
+    Q_expr = ca.vertcat(ca.DM(Q0[:1, :]), Q_free, ca.DM(Q0[-1:, :]))
+    movable = np.arange(0)
+    tau_expr: Any = ca.DM(tau0)
+    if free_knots:
+        # Knots that sit on a part boundary stay there; the others move.
+        on_bound = np.isclose(tau0[:, None], model.bounds[None, :], atol=1e-12).any(axis=1)
+        movable = np.flatnonzero(~on_bound)
+        tau_free = ca.MX.sym("tau_free", movable.size)
+        xs.append(tau_free)
+        x0.append(tau0[movable])
+        lbx.append(np.zeros(movable.size))
+        ubx.append(np.full(movable.size, spec.duration_s))
+        fixed = tau0.copy()
+        fixed[movable] = 0.0
+        P = np.zeros((N1, movable.size))
+        P[movable, np.arange(movable.size)] = 1.0
+        tau_expr = ca.DM(fixed) + ca.mtimes(ca.DM(P), tau_free)
+    sigma_expr: Any = ca.DM(1.0)
+    if free_T:
+        sigma_x = ca.MX.sym("sigma")
+        xs.append(sigma_x)
+        x0.append(np.array([1.0]))
+        lbx.append(np.array([0.5]))
+        ubx.append(np.array([2.0]))
+        sigma_expr = sigma_x
+    x = ca.vertcat(*xs)
+    outs = model.outputs(tau_expr, Q_expr, sigma_expr, fixed_knots=not free_knots and not free_T)
+    J = outs[0]
+    g, lbg, ubg = [], [], []
+    tol = spec.design.waypoint_tolerance_m
+    ce = outs[3]
+    n_c = ce.shape[0] // 2
+    if tol > 0:
+        g.append(ce[0::2] ** 2 + ce[1::2] ** 2)
+        lbg.append(np.zeros(n_c))
+        ubg.append(np.full(n_c, tol**2))
+    else:
+        g.append(ce)
+        lbg.append(np.zeros(2 * n_c))
+        ubg.append(np.zeros(2 * n_c))
+    labels: list[tuple[str, int]] = [("waypoint", g[-1].shape[0])]
+    for key, out_idx, name, joint_of in (
+        ("velocity_rad_s", 4, "velocity", model.joint_of_dq),
+        ("acceleration_rad_s2", 5, "acceleration", model.joint_of_dq),
+        ("torque_Nm", 6, "torque", model.joint_of_torque),
+    ):
+        limit = getattr(lim, key)
+        if limit is not None:
+            bound = np.asarray(limit, dtype=float)[joint_of]
+            g.append(outs[out_idx])
+            lbg.append(-bound)
+            ubg.append(bound)
+            labels.append((name, bound.size))
+    if free_knots:
+        # Knot spacing: at least a fifth of the part's nominal segment length.
+        tk = tau_expr
+        spacing = tk[1:] - tk[:-1]
+        seg_part = part_of_knot
+        counts = np.asarray(spec.trajectory.control_points, dtype=float)
+        if spec.trajectory.placement == "uniform":
+            counts = np.asarray([np.sum(seg_part == p) for p in range(3)], dtype=float).clip(min=1)
+        durations = np.asarray(spec.path.durations_s)
+        h_min = 0.2 * durations[seg_part] / counts[seg_part]
+        g.append(spacing)
+        lbg.append(h_min)
+        ubg.append(np.full(spacing.shape[0], np.inf))
+        labels.append(("knot spacing", spacing.shape[0]))
+    g_all = ca.vertcat(*g)
+    nlp = {"x": x, "f": J, "g": g_all}
+    opts = {
+        "ipopt.print_level": 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": 500,
+        "ipopt.tol": 1e-8,
+        "ipopt.acceptable_tol": 1e-6,
+    }
+    solver = ca.nlpsol("reference_design", "ipopt", nlp, opts)
+    x0v = np.concatenate(x0)
+    f0 = float(ca.Function("f0", [x], [J])(x0v))
+    t_start = time.perf_counter()
+    sol = solver(
+        x0=x0v,
+        lbx=np.concatenate(lbx),
+        ubx=np.concatenate(ubx),
+        lbg=np.concatenate(lbg),
+        ubg=np.concatenate(ubg),
+    )
+    wall = time.perf_counter() - t_start
+    st = solver.stats()
+    status = str(st.get("return_status", "unknown"))
+    success = bool(st.get("success", False))
+    xopt = np.asarray(sol["x"]).ravel()
+    if not success:
+        gval = np.asarray(sol["g"]).ravel()
+        viol = np.maximum(np.concatenate(lbg) - gval, gval - np.concatenate(ubg))
+        worst = "none"
+        start = 0
+        worst_v = 0.0
+        for name, size in labels:
+            v = float(np.max(viol[start : start + size])) if size else 0.0
+            if v > worst_v:
+                worst, worst_v = name, v
+            start += size
+        hint = (
+            f"the {worst} constraint is violated by {worst_v:.3g} at IPOPT's last point"
+            if worst_v > 1e-6
+            else "no constraint is violated at the last point; try more iterations or "
+            "different weights"
+        )
+        raise SolverError(
+            f"{spec.source}: the reference design for method {model.method!r} failed: IPOPT "
+            f"returned {status}; likely cause: {hint} (see [design.limits] and "
+            "[design].waypoint_tolerance_m).",
+            status=status,
+        )
+    Q = Q0.copy()
+    nQ = (N1 - 2) * n
+    Q[1:-1, :] = xopt[:nQ].reshape((N1 - 2, n), order="F")
+    tau = tau0.copy()
+    off = nQ
+    if free_knots:
+        tau[movable] = xopt[off : off + movable.size]
+        off += movable.size
+    sigma = float(xopt[off]) if free_T else 1.0
+    stats = SolverStats(
+        success=success,
+        status=status,
+        iterations=int(st.get("iter_count", -1)),
+        wall_s=wall,
+        initial_objective=f0,
+    )
+    return tau, Q, sigma, stats
+
+
+def _check_path_reachable(spec: ProblemSpec) -> None:
+    path = spec.path
+    assert path is not None
+    if spec.n_joints != 2:
+        raise InputError(
+            f"{spec.source}: [path] with {spec.n_joints} joints: the task-space path needs "
+            "inverse kinematics, which rcopt provides analytically for two links; expected a "
+            "two-link robot or a [joint_path]."
+        )
+    l1, l2 = spec.robot.lengths
+    ik_two_link(
+        np.asarray(path.waypoints),
+        l1,
+        l2,
+        elbow=path.elbow,
+        label=f"{spec.source}: [path].waypoints",
+    )
+
+
 def design_reference(
-    spec: ProblemSpec, method: str | None = None, *, placement: str | None = None
+    spec: ProblemSpec,
+    method: str | None = None,
+    *,
+    placement: str | None = None,
+    solve: bool = True,
 ) -> ReferenceDesign:
-    """Build the joint reference of a problem for one spline method and placement.
+    """Design the joint reference of a problem for one spline method and placement.
+
+    The design NLP (IPOPT, exact Hessian, CasADi SX) minimises
+
+    .. math::
+
+        J = w_{path} \\sum_p \\iota_p \\,\\overline{|\\mathrm{tip}(q_r(t)) - p_d(t)|^2}_p
+          + w_{jerk} \\sum_j \\int \\dddot q_{r,j}^2\\,dt + w_T\\,T
+
+    over the joint points at the knots (and, for ``placement="optimized"``, the knot times
+    inside each part), where :math:`p_d(t)` is the task path at constant speed within each
+    part and :math:`\\iota_p` its importance. Constraints: the process waypoints met at their
+    times (exactly, or within ``[design].waypoint_tolerance_m``), the joint position, velocity,
+    acceleration and torque limits of ``[design.limits]`` (torque through the nominal inverse
+    dynamics with gravity) on the sample grid, rest at start and end (zero end velocities of
+    every method; zero end accelerations too for "improved" and "quintic", by construction),
+    and a minimum knot spacing. The correction-function conditions of "improved" hold by
+    construction of :func:`rcopt.splines.interpolate_symbolic`.
 
     Parameters
     ----------
     spec : ProblemSpec
         The problem.
     method : str, optional
-        One of ``"cubic"``, ``"improved"``, ``"quintic"``, ``"rational"``; default: the first of
-        ``[trajectory].methods``. Ignored for a ``[joint_path]`` problem.
-    placement : {"uniform", "nonuniform"}, optional
-        Default: ``[trajectory].placement``.
+        ``"cubic"``, ``"improved"`` or ``"quintic"`` (the design NLP) or ``"rational"`` (only
+        with ``solve=False``); default: the first of ``[trajectory].methods``. Ignored for a
+        ``[joint_path]`` problem.
+    placement : {"uniform", "nonuniform", "optimized"}, optional
+        Default: ``[trajectory].placement``. "optimized" starts from the better of the two
+        others and lets IPOPT move the knots.
+    solve : bool
+        False: skip the NLP and interpolate inverse kinematics of the timed path at the knots
+        (quick; the objective is still evaluated for cubic, improved and quintic).
 
     Returns
     -------
     ReferenceDesign
+
+    Raises
+    ------
+    InputError
+        If a waypoint lies outside the workspace, or the combination is not supported.
+    SolverError
+        If IPOPT fails; the message names the constraint that cannot be met.
     """
     if spec.joint_path is not None:
         return _joint_path_design(spec.joint_path)
@@ -315,44 +807,80 @@ def design_reference(
     check_choice("method", method, SPLINE_METHODS)
     placement = spec.trajectory.placement if placement is None else placement
     check_choice("placement", placement, PLACEMENTS)
-    if placement == "optimized":
-        raise InputError(
-            "placement = 'optimized' is decided by the design NLP; expected 'uniform' or "
-            "'nonuniform' here."
-        )
-    if spec.n_joints != 2:
-        raise InputError(
-            f"[path] with {spec.n_joints} joints: the task-space path needs inverse kinematics, "
-            "which rcopt provides analytically for two links; expected a two-link robot or a "
-            "[joint_path]."
-        )
-    # Every part's corner waypoints must be reachable, not only the sampled points.
-    l1, l2 = spec.robot.lengths
-    ik_two_link(
-        np.asarray(path.waypoints),
-        l1,
-        l2,
-        elbow=path.elbow,
-        label=f"{spec.source}: [path].waypoints",
-    )
-    t, _ = knot_times(path.durations_s, spec.trajectory.control_points, placement)
-    x = sample_path(path, t)
-    q = ik_two_link(x, l1, l2, elbow=path.elbow, label="knot point")
-    from rcopt.splines import interpolate  # noqa: PLC0415  (splines land beside this module)
-
-    traj = interpolate(t, q, method=method)
+    _check_path_reachable(spec)
     bounds = np.concatenate([[0.0], np.cumsum(path.durations_s)])
-    return ReferenceDesign(
-        method=method,
-        placement=placement,
-        knot_times=t,
-        joint_points=q,
-        task_points=x,
-        part_bounds_s=bounds,
-        trajectory=traj,
-    )
+    if method == "rational":
+        if solve or placement == "optimized":
+            raise InputError(
+                "method = 'rational' has no symbolic construction for the design NLP; expected "
+                "solve=False with placement 'uniform' or 'nonuniform'."
+            )
+        t, _ = knot_times(path.durations_s, spec.trajectory.control_points, placement)
+        x, q = _initial_points(spec, t)
+        return ReferenceDesign(
+            method=method,
+            placement=placement,
+            knot_times=t,
+            joint_points=q,
+            task_points=x,
+            part_bounds_s=bounds,
+            trajectory=interpolate(t, q, method=method),
+        )
+    if placement == "optimized" and not solve:
+        raise InputError("placement = 'optimized' needs solve=True (IPOPT places the knots).")
+
+    def run(place: str, free: bool, start: tuple | None = None) -> ReferenceDesign:
+        t, part = knot_times(path.durations_s, spec.trajectory.control_points, place)
+        model = _DesignModel(spec, method, t.size)
+        if start is None:
+            _, q0 = _initial_points(spec, t)
+            tau0, Q0 = t, q0
+        else:
+            tau0, Q0 = start
+        stats = None
+        sigma = 1.0
+        if solve:
+            tau0, Q0, sigma, stats = _solve_design(
+                model, tau0, Q0, free_knots=free, part_of_knot=part
+            )
+        obj = model.objective(tau0, Q0, sigma)
+        knots = sigma * tau0
+        traj = interpolate(knots, Q0, method=method)
+        tips = np.asarray(model.arm.tip.map(Q0.shape[0])(Q0.T)).T
+        return ReferenceDesign(
+            method=method,
+            placement=place if not free else "optimized",
+            knot_times=knots,
+            joint_points=Q0,
+            task_points=tips,
+            part_bounds_s=sigma * bounds,
+            trajectory=traj,
+            objective=obj,
+            solver=stats,
+        )
+
+    if placement != "optimized":
+        return run(placement, False)
+    # Optimized: start from the better of the two fixed placements with the same knot count
+    # as the nonuniform one, so that IPOPT starts feasible and can only improve on it.
+    best = run("nonuniform", False)
+    uni = run("uniform", False)
+    if uni.objective is not None and best.objective is not None:
+        if uni.objective.total < best.objective.total:
+            best = uni
+    start_place = best.placement
+    opt = run(start_place, True, start=(best.knot_times.copy(), best.joint_points.copy()))
+    return opt
 
 
 def reference_for(spec: ProblemSpec, method: str | None = None) -> Any:
-    """The joint reference ``ref(t, nu)`` of a problem (see :func:`design_reference`)."""
-    return design_reference(spec, method).trajectory
+    """A quick joint reference ``ref(t, nu)`` of a problem, without the design NLP.
+
+    For a ``[path]`` problem: inverse kinematics of the timed path at the knots of
+    ``[trajectory].placement`` ("optimized" falls back to "nonuniform"), interpolated by
+    ``method``; see :func:`design_reference` for the designed one.
+    """
+    placement = spec.trajectory.placement
+    if placement == "optimized":
+        placement = "nonuniform"
+    return design_reference(spec, method, placement=placement, solve=False).trajectory
