@@ -274,6 +274,13 @@ class PathSpec:
         "down",
         choices=("up", "down"),
     )
+    dwell_s: tuple[float, ...] | None = _f(
+        "vector0+",
+        "s",
+        "Time the tool rests at each waypoint (one entry per waypoint; a dwell at a part "
+        "boundary counts in the process part), taken from its part's duration; omit for none.",
+        None,
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -687,8 +694,23 @@ def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
                 f"two indices 0 < start < end < {m - 1} (the last waypoint index), so that "
                 "each of the three parts has at least one move",
             )
-        if spec.n_joints != 2 and spec.path.elbow is not None:
-            pass  # elbow only matters for the analytic two-link inverse kinematics
+        dwell = spec.path.dwell_s
+        if dwell is not None:
+            if len(dwell) != m:
+                raise ctx.fail(
+                    "[path].dwell_s", list(dwell), f"{m} dwell times (one per waypoint) in s"
+                )
+            own = (range(0, a), range(a, b + 1), range(b + 1, m))
+            names = ("approach", "process", "retract")
+            for p, (name, idx) in enumerate(zip(names, own, strict=True)):
+                total = sum(dwell[k] for k in idx)
+                if total >= spec.path.durations_s[p]:
+                    raise ctx.fail(
+                        "[path].dwell_s",
+                        list(dwell),
+                        f"dwells in the {name} part ({total:g} s) shorter than its duration "
+                        f"{spec.path.durations_s[p]:g} s, leaving time to move",
+                    )
     if spec.joint_path is not None:
         m = len(spec.joint_path.waypoints_rad)
         if len(spec.joint_path.segment_durations_s) != m - 1:

@@ -40,6 +40,7 @@ __all__ = [
     "ik_two_link",
     "knot_times",
     "sample_path",
+    "timed_path",
     "design_reference",
     "reference_for",
 ]
@@ -209,23 +210,63 @@ def knot_times(
     return t, part
 
 
-def _polyline_at(points: np.ndarray, fraction: np.ndarray) -> np.ndarray:
-    """Points at the given fractions (0..1) of a polyline's arc length."""
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] == 0:
-        return np.repeat(points[:1], len(fraction), axis=0)
-    target = np.clip(fraction, 0.0, 1.0) * s[-1]
-    return np.column_stack([np.interp(target, s, points[:, j]) for j in range(points.shape[1])])
+def timed_path(path: PathSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Breakpoints of the timed task path p_d(t).
+
+    Within each part the tool moves at constant speed along the polyline of the part's
+    waypoints, resting ``dwell_s[k]`` at waypoint k (a dwell at a part boundary counts in the
+    process part); p_d is piecewise linear in time between the breakpoints.
+
+    Returns
+    -------
+    times : numpy.ndarray, shape (m_b,)
+        Non-decreasing breakpoint times, s, from 0 to T.
+    points : numpy.ndarray, shape (m_b, 2)
+        Tool-tip positions at the breakpoints, m.
+    waypoint : numpy.ndarray of int, shape (m_b,)
+        Index of the waypoint each breakpoint sits at.
+    """
+    w = np.asarray(path.waypoints, dtype=float)
+    m = len(w)
+    dwell = np.zeros(m) if path.dwell_s is None else np.asarray(path.dwell_s, dtype=float)
+    a, b = path.parts
+    ranges = ((0, a), (a, b), (b, m - 1))
+    owners = (range(0, a), range(a, b + 1), range(b + 1, m))
+    times: list[float] = []
+    points: list[np.ndarray] = []
+    index: list[int] = []
+    t = 0.0
+    for p, (lo, hi) in enumerate(ranges):
+        own = set(owners[p])
+        seg = np.linalg.norm(np.diff(w[lo : hi + 1], axis=0), axis=1)
+        moving = path.durations_s[p] - sum(dwell[k] for k in own)
+        travel = moving * seg / seg.sum() if seg.sum() > 0 else np.zeros_like(seg)
+        for k in range(lo, hi + 1):
+            if not (p > 0 and k == lo):
+                times.append(t)
+                points.append(w[k])
+                index.append(k)
+            if k in own and dwell[k] > 0:
+                t += dwell[k]
+                times.append(t)
+                points.append(w[k])
+                index.append(k)
+            if k < hi:
+                t += float(travel[k - lo])
+        if seg.sum() == 0:  # a part that does not move: rest until its end
+            t = float(np.sum(path.durations_s[: p + 1]))
+    times_a = np.asarray(times)
+    times_a[-1] = float(np.sum(path.durations_s))
+    return times_a, np.asarray(points), np.asarray(index)
 
 
 def sample_path(path: PathSpec, t: np.ndarray) -> np.ndarray:
-    """Tool-tip positions at times ``t`` along ``path``, at constant speed within each part.
+    """Tool-tip positions at times ``t`` along the timed path (see :func:`timed_path`).
 
     Parameters
     ----------
     path : PathSpec
-        The task-space path with its parts and their durations.
+        The task-space path with its parts, durations and dwells.
     t : array_like, shape (m,)
         Times in [0, T], s.
 
@@ -234,18 +275,9 @@ def sample_path(path: PathSpec, t: np.ndarray) -> np.ndarray:
     numpy.ndarray, shape (m, 2)
         Positions (x, y), m.
     """
-    w = np.asarray(path.waypoints, dtype=float)
-    a, b = path.parts
-    parts = [w[: a + 1], w[a : b + 1], w[b:]]
-    bounds = np.concatenate([[0.0], np.cumsum(path.durations_s)])
+    tb, pb, _ = timed_path(path)
     t = np.asarray(t, dtype=float)
-    out = np.empty((t.size, 2))
-    which = np.clip(np.searchsorted(bounds, t, side="right") - 1, 0, 2)
-    for p in range(3):
-        sel = which == p
-        frac = (t[sel] - bounds[p]) / (bounds[p + 1] - bounds[p])
-        out[sel] = _polyline_at(parts[p], frac)
-    return out
+    return np.column_stack([np.interp(t, tb, pb[:, j]) for j in range(2)])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -338,41 +370,31 @@ def _joint_path_design(jp: JointPathSpec) -> ReferenceDesign:
 
 
 def _process_corner_times(path: PathSpec) -> tuple[np.ndarray, np.ndarray]:
-    """Times at which the timed path passes the process waypoints, and those waypoints."""
-    w = np.asarray(path.waypoints, dtype=float)
+    """Times at which the timed path is at a process waypoint (arrival, and departure after a
+    dwell), and those waypoints."""
+    tb, pb, idx = timed_path(path)
     a, b = path.parts
-    proc = w[a : b + 1]
-    seg = np.linalg.norm(np.diff(proc, axis=0), axis=1)
-    frac = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-300)
-    t0 = path.durations_s[0]
-    return t0 + frac * path.durations_s[1], proc
+    sel = (idx >= a) & (idx <= b)
+    return tb[sel], pb[sel]
 
 
 def _timed_path_expr(path: PathSpec, t: Any) -> tuple[Any, Any]:
-    """The timed task path p_d(t) (constant speed within each part) as CasADi expressions.
+    """The timed task path p_d(t) of :func:`timed_path` as CasADi expressions of ``t``.
 
-    Piecewise linear in t between the times at which the path passes its waypoints, so that
-    the path error stays differentiable in the (moving) sample times.
+    Piecewise linear in t between the breakpoints, so that the path error stays
+    differentiable in the (moving) sample times.
     """
-    w = np.asarray(path.waypoints, dtype=float)
-    a, b = path.parts
-    bounds = np.concatenate([[0.0], np.cumsum(path.durations_s)])
-    times = []
-    for p, (lo, hi) in enumerate(((0, a), (a, b), (b, len(w) - 1))):
-        seg = np.linalg.norm(np.diff(w[lo : hi + 1], axis=0), axis=1)
-        frac = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-300)
-        tp = bounds[p] + frac * (bounds[p + 1] - bounds[p])
-        times.append(tp if p == 0 else tp[1:])
-    tw = np.concatenate(times)  # one time per waypoint
-    x = w[0, 0] + 0 * t
-    y = w[0, 1] + 0 * t
-    for k in range(len(w) - 1):
-        dt = tw[k + 1] - tw[k]
-        if dt <= 0:
+    tb, pb, _ = timed_path(path)
+    x = pb[0, 0] + 0 * t
+    y = pb[0, 1] + 0 * t
+    for k in range(len(tb) - 1):
+        dt = tb[k + 1] - tb[k]
+        step = pb[k + 1] - pb[k]
+        if dt <= 0 or not np.any(step):
             continue
-        r = ca.fmin(ca.fmax((t - tw[k]) / dt, 0), 1)
-        x = x + r * (w[k + 1, 0] - w[k, 0])
-        y = y + r * (w[k + 1, 1] - w[k, 1])
+        r = ca.fmin(ca.fmax((t - tb[k]) / dt, 0), 1)
+        x = x + r * step[0]
+        y = y + r * step[1]
     return x, y
 
 
