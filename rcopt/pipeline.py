@@ -1,0 +1,573 @@
+"""The whole design flow in one call: problem -> references -> ILC trials -> certificate -> C.
+
+:func:`design` is the one place that knows the order of the stages (house style: "the one
+module that knows the whole flow"); every stage itself lives in its own module:
+
+=============  ==========================================================  =================
+stage          what it does                                                module
+=============  ==========================================================  =================
+model          the nominal arm (for drawing the arm and nominal torques)   :mod:`rcopt.dynamics`
+reference      the design NLP of each spline method (IPOPT)                :mod:`rcopt.trajectory`
+metrics        jerk and smoothness of each reference                       :mod:`rcopt.splines`
+simulation     the repetitive controller, trial after trial, on the plant  :mod:`rcopt.simulation`
+stability      LMI certificates and lifted ILC convergence                 :mod:`rcopt.stability`
+codegen        the controller as a C99 package (optional)                  :mod:`rcopt.codegen`
+=============  ==========================================================  =================
+
+The report (:func:`rcopt.report.write_report`) is written from the :class:`DesignResult`
+afterwards, so that a design can be inspected, or reported twice, without running it again.
+
+The method ``"rational"`` has no symbolic construction for the design NLP: it is built with
+``solve=False`` (inverse kinematics of the timed path at the knots, interpolated), so its row
+in the report has no IPOPT status, and it cannot use the ``"optimized"`` placement.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rcopt._validation import check_choice, check_scalar
+from rcopt.dynamics import PlanarArm, arm_from_parameters
+from rcopt.errors import DivergenceError, InputError, RcoptError, SolverError
+from rcopt.problem import PLACEMENTS, SPLINE_METHODS, ProblemSpec
+from rcopt.simulation import SimulationResult, simulate
+from rcopt.splines import Trajectory, TrajectoryMetrics, trajectory_metrics
+from rcopt.stability import StabilityReport, verify_problem
+from rcopt.trajectory import DesignObjective, ReferenceDesign, SolverStats, design_reference
+
+__all__ = [
+    "STAGES",
+    "CODEGEN_ENTRY",
+    "CONVERGED_RATIO",
+    "StageEvent",
+    "PlacementOutcome",
+    "MethodResult",
+    "CodegenOutcome",
+    "DesignResult",
+    "codegen_available",
+    "design",
+]
+
+#: The stages of :func:`design`, in order (``StageEvent.stage`` is one of them).
+STAGES = ("model", "reference", "metrics", "simulation", "stability", "codegen")
+
+#: A method's learning has "converged" when its last trial's RMS error is at most this fraction
+#: of the first trial's (an order of magnitude); "improving" when it fell at all.
+CONVERGED_RATIO = 0.1
+
+#: The function of :mod:`rcopt.codegen` the codegen stage calls, as
+#: ``fn(spec, directory, iterations=..., reference=...)``: it writes the C package of the
+#: controller, with the learning input of the last trial on the given reference compiled in,
+#: into ``directory`` (an empty temporary folder). The stage runs by default only when the
+#: function exists (see :func:`codegen_available`).
+CODEGEN_ENTRY = "write_package"
+
+
+@dataclass(frozen=True, kw_only=True)
+class StageEvent:
+    """One step of progress through :func:`design`, passed to the ``progress`` callback."""
+
+    stage: str
+    """One of :data:`STAGES`."""
+    method: str | None
+    """The spline method the stage works on, or None for a stage of the whole design."""
+    state: str
+    """``"start"``, ``"done"`` or ``"skipped"``."""
+    elapsed_s: float | None = None
+    """Wall time of the stage when it is done, s."""
+    message: str = ""
+    """A short result, e.g. ``"Solve_Succeeded, 7 iterations"``."""
+
+    def line(self) -> str:
+        """The event as one line for a terminal, e.g. ``"[reference cubic] done in 6.2 s: ..."``."""
+        label = self.stage if self.method is None else f"{self.stage} {self.method}"
+        if self.state == "start":
+            return f"[{label}] ..."
+        took = "" if self.elapsed_s is None else f" in {self.elapsed_s:.2f} s"
+        tail = f": {self.message}" if self.message else ""
+        return f"[{label}] {self.state}{took}{tail}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlacementOutcome:
+    """The design NLP of one method with one control-point placement (for comparisons)."""
+
+    placement: str
+    """``"uniform"``, ``"nonuniform"`` or ``"optimized"``."""
+    objective: DesignObjective | None
+    """Its objective terms (None when the solve failed)."""
+    solver: SolverStats | None
+    """IPOPT's report (None when the solve failed before IPOPT reported)."""
+    error: str | None = None
+    """The error message when the design failed, else None."""
+    wall_s: float = 0.0
+    """Wall time of the whole design call, s."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class MethodResult:
+    """Everything :func:`design` found for one spline method."""
+
+    method: str
+    """The spline method (``"rest_to_rest"`` for a problem with a ``[joint_path]``)."""
+    reference: ReferenceDesign
+    """The designed reference, its knots and IPOPT's report."""
+    simulation: SimulationResult
+    """The trials run on this reference (up to the diverging trial when ``diverged_at``)."""
+    metrics: TrajectoryMetrics | None
+    """Jerk and smoothness metrics of the reference (None when it is not a spline)."""
+    diverged_at: int | None = None
+    """The trial at which the learning iteration diverged, or None."""
+    divergence_message: str | None = None
+    """The divergence guard's message when ``diverged_at`` is set."""
+    placements: Mapping[str, PlacementOutcome] = field(default_factory=dict)
+    """The other placements' designs when a comparison was asked for, by placement."""
+    timings_s: Mapping[str, float] = field(default_factory=dict)
+    """Wall time of this method's stages (``reference``, ``metrics``, ``simulation``), s."""
+
+    @property
+    def rms_first_rad(self) -> float:
+        """RMS tracking error of the first trial, rad."""
+        return float(self.simulation.rms_rad[0])
+
+    @property
+    def rms_last_rad(self) -> float:
+        """RMS tracking error of the last trial run, rad."""
+        return float(self.simulation.rms_rad[-1])
+
+    @property
+    def ratio(self) -> float:
+        """Last trial's RMS error over the first's (NaN for a perfect first trial)."""
+        first = self.rms_first_rad
+        return self.rms_last_rad / first if first > 0 else float("nan")
+
+    @property
+    def rms_falling(self) -> bool:
+        """True when every trial's RMS error is below the one before (and there are two)."""
+        r = np.asarray(self.simulation.rms_rad)
+        return bool(r.size > 1 and np.all(np.diff(r) < 0))
+
+    @property
+    def rms_jerk(self) -> float | None:
+        """Largest per-joint RMS jerk of the reference, rad/s^3 (None without metrics)."""
+        return None if self.metrics is None else float(np.max(self.metrics.rms_jerk))
+
+    @property
+    def verdict(self) -> str:
+        """``"converged"``, ``"improving"``, ``"not converging"`` or ``"diverged"``.
+
+        "converged": last RMS <= :data:`CONVERGED_RATIO` x first; "improving": last < first.
+        """
+        if self.diverged_at is not None:
+            return "diverged"
+        ratio = self.ratio
+        if np.isfinite(ratio) and ratio <= CONVERGED_RATIO:
+            return "converged"
+        if np.isfinite(ratio) and ratio < 1.0:
+            return "improving"
+        return "not converging"
+
+
+@dataclass(frozen=True, kw_only=True)
+class CodegenOutcome:
+    """What the codegen stage produced."""
+
+    status: str
+    """``"generated"``, ``"unavailable"`` (rcopt.codegen does not provide the entry point) or
+    ``"failed"`` (it raised an :class:`rcopt.errors.RcoptError`)."""
+    message: str
+    """One line: what was generated, or why not."""
+    method: str | None = None
+    """The spline method whose reference (and last trial's learning input) was compiled in."""
+    files: Mapping[str, bytes] = field(default_factory=dict, repr=False)
+    """The generated files by path relative to the package folder (the report writes them to
+    ``codegen/``)."""
+    wall_s: float = 0.0
+    """Wall time of the stage, s."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class DesignResult:
+    """The outcome of :func:`design`: per method, the stability report, codegen, timings."""
+
+    spec: ProblemSpec
+    """The problem designed."""
+    arm: PlanarArm
+    """The nominal model (``spec.robot``), for drawing and nominal torques."""
+    placement: str
+    """The control-point placement used."""
+    iterations: int
+    """Number of trials asked for per method."""
+    methods: Mapping[str, MethodResult]
+    """Per method, in the order they ran."""
+    stability: StabilityReport
+    """Certificates of the error system and the learning law (independent of the method)."""
+    codegen: CodegenOutcome | None
+    """The C package, or None when the stage was skipped."""
+    timings_s: Mapping[str, float]
+    """Wall time per stage summed over methods, and ``total``, s."""
+    started_utc: str
+    """When the design started, ISO 8601 UTC."""
+
+    @property
+    def task(self) -> str:
+        """The task's name."""
+        return self.spec.task.name
+
+    @property
+    def converged(self) -> bool:
+        """Every method's learning converged (see :attr:`MethodResult.verdict`)."""
+        return all(m.verdict == "converged" for m in self.methods.values())
+
+    @property
+    def certified(self) -> bool:
+        """The stability report certifies the design."""
+        return bool(self.stability.certified)
+
+    @property
+    def best_method(self) -> str | None:
+        """The method with the lowest last-trial RMS error among those that did not diverge."""
+        ok = [m for m in self.methods.values() if m.diverged_at is None]
+        if not ok:
+            return None
+        return min(ok, key=lambda m: m.rms_last_rad).method
+
+    @property
+    def smoothest_method(self) -> str | None:
+        """The method whose reference has the lowest RMS jerk (None without jerk metrics)."""
+        ok = [m for m in self.methods.values() if m.rms_jerk is not None]
+        if not ok:
+            return None
+        return min(ok, key=lambda m: m.rms_jerk or 0.0).method
+
+    def summary_rows(self) -> list[dict[str, Any]]:
+        """One dict per method with the numbers of the summary table (floats, not strings)."""
+        rows = []
+        for m in self.methods.values():
+            obj = m.reference.objective
+            solver = m.reference.solver
+            rows.append({
+                "method": m.method,
+                "rms_first_rad": m.rms_first_rad,
+                "rms_last_rad": m.rms_last_rad,
+                "ratio": m.ratio,
+                "rms_jerk": m.rms_jerk,
+                "path_error": None if obj is None else obj.path_error,
+                "ipopt_status": None if solver is None else solver.status,
+                "ipopt_s": None if solver is None else solver.wall_s,
+                "verdict": m.verdict,
+            })
+        return rows
+
+    def summary(self) -> str:
+        """The terminal summary: the verdict line and a table of method by RMS error and jerk."""
+        best = self.best_method or "none"
+        head = (
+            f"{self.task}: learning {'converged' if self.converged else 'NOT converged'} "
+            f"({self.iterations} trials), stability "
+            f"{'CERTIFIED' if self.certified else 'NOT CERTIFIED'}, best method {best}"
+        )
+        cols = ("method", "first RMS rad", "last RMS rad", "ratio", "RMS jerk rad/s^3", "verdict")
+        table = [cols]
+        for r in self.summary_rows():
+            jerk = "-" if r["rms_jerk"] is None else f"{r['rms_jerk']:.4g}"
+            table.append((
+                r["method"], f"{r['rms_first_rad']:.4g}", f"{r['rms_last_rad']:.4g}",
+                f"{r['ratio']:.3g}", jerk, r["verdict"],
+            ))
+        widths = [max(len(row[c]) for row in table) for c in range(len(cols))]
+        lines = [head]
+        for k, row in enumerate(table):
+            lines.append("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)).rstrip())
+            if k == 0:
+                lines.append("  ".join("-" * w for w in widths))
+        return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# Codegen stage
+# --------------------------------------------------------------------------------------------
+
+
+def _codegen_entry() -> Callable[..., Any] | None:
+    try:
+        from rcopt import codegen
+    except ImportError:
+        return None
+    fn = getattr(codegen, CODEGEN_ENTRY, None)
+    return fn if callable(fn) else None
+
+
+def codegen_available() -> bool:
+    """True when :mod:`rcopt.codegen` provides the entry point the codegen stage calls."""
+    return _codegen_entry() is not None
+
+
+def _run_codegen(spec: ProblemSpec, best: MethodResult, iterations: int) -> CodegenOutcome:
+    """Generate the C package for ``best``'s reference into a temporary folder and keep its
+    files in memory (the report writes them; nothing is left on disk here)."""
+    t0 = time.perf_counter()
+    fn = _codegen_entry()
+    if fn is None:
+        return CodegenOutcome(
+            status="unavailable",
+            message=f"rcopt.codegen.{CODEGEN_ENTRY} is not available in this version",
+        )
+    tmp = Path(tempfile.mkdtemp(prefix="rcopt-codegen-"))
+    try:
+        try:
+            fn(spec, tmp, iterations=iterations, reference=best.reference.trajectory)
+        except RcoptError as err:
+            return CodegenOutcome(
+                status="failed", message=" ".join(str(err).split()), method=best.method,
+                wall_s=time.perf_counter() - t0,
+            )
+        files = {
+            p.relative_to(tmp).as_posix(): p.read_bytes()
+            for p in sorted(tmp.rglob("*")) if p.is_file()
+        }
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return CodegenOutcome(
+        status="generated",
+        message=f"C99 package of the {best.method} design, {len(files)} files",
+        method=best.method,
+        files=files,
+        wall_s=time.perf_counter() - t0,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# The flow
+# --------------------------------------------------------------------------------------------
+
+
+def _check_methods(spec: ProblemSpec, methods: Sequence[str] | None, placement: str) -> list[str]:
+    if spec.joint_path is not None:
+        return ["rest_to_rest"]
+    chosen = list(spec.trajectory.methods if methods is None else methods)
+    if isinstance(methods, str) or not chosen:
+        raise InputError(
+            f"methods = {methods!r}; expected a non-empty list of spline methods from "
+            f"{', '.join(SPLINE_METHODS)}."
+        )
+    out: list[str] = []
+    for m in chosen:
+        check_choice("method", m, SPLINE_METHODS)
+        if m not in out:
+            out.append(m)
+    if "rational" in out and placement == "optimized":
+        raise InputError(
+            "method 'rational' with placement 'optimized': the rational spline has no symbolic "
+            "construction for the design NLP; expected placement 'uniform' or 'nonuniform', or "
+            "leave 'rational' out of the methods."
+        )
+    return out
+
+
+def _describe_design(ref: ReferenceDesign) -> str:
+    s = ref.solver
+    if s is None:
+        return f"{ref.placement} placement, not solved (interpolated)"
+    obj = "" if ref.objective is None else f", objective {ref.objective.total:.4g}"
+    return f"{s.status}, {s.iterations} iterations, IPOPT {s.wall_s:.2f} s{obj}"
+
+
+def _compare_placements(
+    spec: ProblemSpec, method: str, used: ReferenceDesign, wall_s: float
+) -> dict[str, PlacementOutcome]:
+    out = {
+        used.placement: PlacementOutcome(
+            placement=used.placement, objective=used.objective, solver=used.solver, wall_s=wall_s
+        )
+    }
+    for place in PLACEMENTS:
+        if place in out or (method == "rational" and place == "optimized"):
+            continue
+        t0 = time.perf_counter()
+        try:
+            ref = design_reference(spec, method, placement=place, solve=method != "rational")
+        except SolverError as err:
+            out[place] = PlacementOutcome(
+                placement=place, objective=None, solver=None,
+                error=" ".join(str(err).split()), wall_s=time.perf_counter() - t0,
+            )
+            continue
+        out[place] = PlacementOutcome(
+            placement=place, objective=ref.objective, solver=ref.solver,
+            wall_s=time.perf_counter() - t0,
+        )
+    return {p: out[p] for p in PLACEMENTS if p in out}
+
+
+def design(
+    spec: ProblemSpec,
+    *,
+    methods: Sequence[str] | None = None,
+    placement: str | None = None,
+    iterations: int | None = None,
+    codegen: bool | None = None,
+    compare_placements: bool = False,
+    progress: Callable[[StageEvent], None] | None = None,
+) -> DesignResult:
+    """Run the whole design of a problem: references, trials, certificate and C package.
+
+    For each spline method: the reference design NLP (:func:`rcopt.trajectory.design_reference`),
+    its jerk metrics (:func:`rcopt.splines.trajectory_metrics`) and the repetitive controller's
+    trials on the true plant (:func:`rcopt.simulation.simulate`); then, once, the stability
+    certificate (:func:`rcopt.stability.verify_problem`) and optionally the C package.
+
+    Parameters
+    ----------
+    spec : ProblemSpec
+        The problem (:func:`rcopt.problem.load_problem`).
+    methods : sequence of str, optional
+        Spline methods, default ``[trajectory].methods`` (painting: cubic, improved, quintic).
+        ``"rational"`` is interpolated without the NLP (``solve=False``). Ignored for a
+        ``[joint_path]`` problem, whose reference is given (method ``"rest_to_rest"``).
+    placement : {"uniform", "nonuniform", "optimized"}, optional
+        Control-point placement, default ``[trajectory].placement``.
+    iterations : int, optional
+        Trials per method, default ``[ilc].iterations``.
+    codegen : bool, optional
+        Generate the C package (:data:`CODEGEN_ENTRY`) for the best method's reference, with
+        the learning input of its last trial compiled in: True requires it, False skips it,
+        None (default) runs it when :func:`codegen_available`. A codegen failure (say, no C
+        compiler) is recorded in :attr:`DesignResult.codegen`, not raised.
+    compare_placements : bool
+        Also design every method with the other placements and keep their objective terms and
+        IPOPT reports in :attr:`MethodResult.placements` (costs one more NLP per placement).
+    progress : callable, optional
+        Called with a :class:`StageEvent` when a stage starts and ends.
+
+    Returns
+    -------
+    DesignResult
+
+    Raises
+    ------
+    InputError
+        A bad option, or a waypoint the arm cannot reach.
+    SolverError
+        A reference design IPOPT cannot solve; the message names the limit that cannot be met.
+
+    Notes
+    -----
+    A learning iteration that diverges is a result, not an error: the method's trials stop at
+    the diverging trial, :attr:`MethodResult.diverged_at` is set and the verdict says so.
+
+    Examples
+    --------
+    >>> from rcopt.problem import load_problem, problems_dir
+    >>> spec = load_problem(problems_dir() / "painting.toml")
+    >>> res = design(spec, methods=["rational"], iterations=2, codegen=False)  # doctest: +SKIP
+    >>> res.methods["rational"].simulation.n_trials  # doctest: +SKIP
+    2
+    """
+    t_total = time.perf_counter()
+    started = datetime.now(UTC).isoformat(timespec="seconds")
+    placement = spec.trajectory.placement if placement is None else placement
+    check_choice("placement", placement, PLACEMENTS)
+    chosen = _check_methods(spec, methods, placement)
+    n_trials = spec.ilc.iterations if iterations is None else int(
+        check_scalar("iterations", iterations, integer=True, positive=True)
+    )
+    if codegen is True and not codegen_available():
+        raise InputError(
+            f"codegen = True, but rcopt.codegen.{CODEGEN_ENTRY} is not available; expected "
+            "codegen=False or None (run it only when available)."
+        )
+    run_codegen = codegen_available() if codegen is None else bool(codegen)
+
+    def emit(stage: str, method: str | None, state: str, elapsed: float | None = None,
+             message: str = "") -> None:
+        if progress is not None:
+            progress(StageEvent(stage=stage, method=method, state=state, elapsed_s=elapsed,
+                                message=message))
+
+    timings: dict[str, float] = dict.fromkeys(STAGES, 0.0)
+
+    emit("model", None, "start")
+    t0 = time.perf_counter()
+    arm = arm_from_parameters(spec.robot.parameters())
+    timings["model"] = time.perf_counter() - t0
+    emit("model", None, "done", timings["model"], f"{spec.n_joints}-link planar arm")
+
+    results: dict[str, MethodResult] = {}
+    for method in chosen:
+        stage_s: dict[str, float] = {}
+        emit("reference", method, "start")
+        t0 = time.perf_counter()
+        ref = design_reference(spec, None if method == "rest_to_rest" else method,
+                               placement=placement, solve=method not in ("rational",
+                                                                          "rest_to_rest"))
+        stage_s["reference"] = time.perf_counter() - t0
+        emit("reference", method, "done", stage_s["reference"], _describe_design(ref))
+        placements: dict[str, PlacementOutcome] = {}
+        if compare_placements and spec.path is not None:
+            t0 = time.perf_counter()
+            placements = _compare_placements(spec, method, ref, stage_s["reference"])
+            stage_s["reference"] += time.perf_counter() - t0
+            emit("reference", method, "done", time.perf_counter() - t0, "placements: " + ", ".join(
+                f"{p} {o.objective.total:.4g}" if o.objective else f"{p} failed"
+                for p, o in placements.items()))
+
+        emit("metrics", method, "start")
+        t0 = time.perf_counter()
+        tm = trajectory_metrics(ref.trajectory) if isinstance(ref.trajectory, Trajectory) else None
+        stage_s["metrics"] = time.perf_counter() - t0
+        emit("metrics", method, "done", stage_s["metrics"],
+             "" if tm is None else f"RMS jerk {np.max(tm.rms_jerk):.4g} rad/s^3")
+
+        emit("simulation", method, "start")
+        t0 = time.perf_counter()
+        diverged_at, why = None, None
+        try:
+            sim = simulate(spec, reference=ref.trajectory, iterations=n_trials, progress=False)
+        except DivergenceError as err:
+            sim = err.result  # type: ignore[attr-defined]
+            diverged_at, why = err.trial, " ".join(str(err).split())
+        stage_s["simulation"] = time.perf_counter() - t0
+        emit("simulation", method, "done", stage_s["simulation"],
+             f"RMS {sim.rms_rad[0]:.3g} -> {sim.rms_rad[-1]:.3g} rad over {sim.n_trials} trials"
+             + ("" if diverged_at is None else f", DIVERGED at trial {diverged_at}"))
+        for k, v in stage_s.items():
+            timings[k] += v
+        results[ref.method] = MethodResult(
+            method=ref.method, reference=ref, simulation=sim, metrics=tm,
+            diverged_at=diverged_at, divergence_message=why, placements=placements,
+            timings_s=stage_s,
+        )
+
+    emit("stability", None, "start")
+    t0 = time.perf_counter()
+    stab = verify_problem(spec)
+    timings["stability"] = time.perf_counter() - t0
+    emit("stability", None, "done", timings["stability"],
+         "certified" if stab.certified else "NOT certified: " + "; ".join(stab.reasons))
+
+    outcome = None
+    ok = [m for m in results.values() if m.diverged_at is None]
+    if run_codegen and ok:
+        emit("codegen", None, "start")
+        best = min(ok, key=lambda m: m.rms_last_rad)
+        outcome = _run_codegen(spec, best, n_trials)
+        timings["codegen"] = outcome.wall_s
+        emit("codegen", None, "done", outcome.wall_s, f"{outcome.status}: {outcome.message}")
+    else:
+        emit("codegen", None, "skipped", message="off" if not run_codegen else
+             "every method diverged")
+    timings["total"] = time.perf_counter() - t_total
+    return DesignResult(
+        spec=spec, arm=arm, placement=placement, iterations=n_trials, methods=results,
+        stability=stab, codegen=outcome, timings_s=timings, started_utc=started,
+    )
