@@ -20,6 +20,8 @@ from rcopt.errors import (
 )
 from rcopt.ilc import AnticipatoryILC, anticipatory_update, q_filter
 from rcopt.observer import DisturbanceObserver, disturbance_observer, observer_a_error_bound
+from rcopt.pipeline import DesignResult, MethodResult, StageEvent, design
+from rcopt.report import write_report
 from rcopt.simulation import (
     ClosedLoopRollout,
     SimulationResult,
@@ -96,4 +98,9 @@ __all__ = [
     "verify_lmi",
     "verify_problem",
     "write_verification",
+    "design",
+    "DesignResult",
+    "MethodResult",
+    "StageEvent",
+    "write_report",
 ]

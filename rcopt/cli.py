@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Callable, Sequence
 
 from rcopt import __version__
@@ -104,6 +105,66 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return 0 if report.certified else 1
 
 
+def _add_design(p: argparse.ArgumentParser) -> None:
+    _add_task(p)
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="the report folder, new or empty (default: runs/<task>-<UTC time>)",
+    )
+    p.add_argument(
+        "--methods",
+        metavar="M1,M2",
+        help="comma-separated spline methods: cubic, improved, quintic, rational "
+        "(default: [trajectory].methods)",
+    )
+    p.add_argument(
+        "--placement",
+        choices=("uniform", "nonuniform", "optimized"),
+        help="control-point placement (default: [trajectory].placement)",
+    )
+    p.add_argument(
+        "--iterations", type=int, metavar="N", help="trials per method (default: [ilc].iterations)"
+    )
+    p.add_argument("--no-codegen", action="store_true", help="skip the C code generation")
+    p.add_argument(
+        "--compare-placements",
+        action="store_true",
+        help="also design each method with the other placements and record their objectives",
+    )
+    p.add_argument("--force", action="store_true", help="replace a non-empty --out folder")
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    from rcopt.pipeline import design
+    from rcopt.problem import load_problem, resolve_task
+    from rcopt.report import check_report_out, default_report_dir, write_report
+
+    spec = load_problem(resolve_task(args.task))
+    out = default_report_dir(spec.task.name) if args.out is None else args.out
+    check_report_out(out, force=args.force)
+    methods = None
+    if args.methods is not None:
+        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    result = design(
+        spec,
+        methods=methods,
+        placement=args.placement,
+        iterations=args.iterations,
+        codegen=False if args.no_codegen else None,
+        compare_placements=args.compare_placements,
+        progress=lambda event: print(event.line(), file=sys.stderr, flush=True),
+    )
+    print("[report] ...", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    folder = write_report(result, out, force=args.force)
+    print(f"[report] done in {time.perf_counter() - t0:.2f} s", file=sys.stderr, flush=True)
+    print(result.summary())
+    print(folder)
+    failed = any(m.verdict in ("diverged", "not converging") for m in result.methods.values())
+    return 1 if failed or not result.certified else 0
+
+
 #: Subcommands: name -> (help, argument adder, handler). Later capabilities add theirs here.
 _COMMANDS: dict[
     str,
@@ -120,6 +181,11 @@ _COMMANDS: dict[
         "certify the design: error-system LMIs (Clarabel, re-checked in numpy) and ILC convergence",
         _add_verify,
         _cmd_verify,
+    ),
+    "design": (
+        "design the references, run the learning trials, certify, generate C and write a report",
+        _add_design,
+        _cmd_design,
     ),
 }
 
