@@ -299,13 +299,24 @@ def _build(p: ArmParameters) -> PlanarArm:
 
     # Kinetic energy on the fixed base; with a pitching base it is the same function of the
     # absolute velocities w = dq + e1 dtheta0 (T depends on q[0] and theta0 not at all).
-    phi, coms, joints = _kinematics(q, 0, p.lengths, p.com)
+    # With link rates omega_a = sum_{j<=a} dq_j and unit vectors u_a of the links, the centre
+    # of mass of link i moves at v_i = sum_{a<=i} r_a omega_a u_a^perp (r_a = l_a for a < i,
+    # lc_i for a = i), so |v_i|^2 = sum_{a,b<=i} r_a r_b omega_a omega_b cos(phi_a - phi_b):
+    # the same T as |d/dt p_i|^2, written so that cos^2 + sin^2 never needs cancelling.
+    _, _, joints = _kinematics(q, 0, p.lengths, p.com)
+    omega = [ca.sum1(dq[: k + 1]) for k in range(n)]
+
+    def cos_rel(a: int, b: int) -> ca.SX:  # cos(phi_a - phi_b) for a >= b
+        return 1.0 if a == b else ca.cos(ca.sum1(q[b + 1 : a + 1]))
+
     T = 0
-    omega = 0
     for i in range(n):
-        omega = omega + dq[i]
-        v = ca.jtimes(coms[i], q, dq)
-        T += 0.5 * p.masses[i] * ca.dot(v, v) + 0.5 * p.inertias[i] * omega**2
+        r = [p.lengths[k] if k < i else p.com[i] for k in range(i + 1)]
+        v2 = 0
+        for j in range(i + 1):
+            for k in range(i + 1):
+                v2 += r[j] * r[k] * omega[j] * omega[k] * cos_rel(max(j, k), min(j, k))
+        T += 0.5 * p.masses[i] * v2 + 0.5 * p.inertias[i] * omega[i] ** 2
     M = ca.simplify(ca.hessian(T, dq)[0])
     C = _christoffel(M, q, dq)
     Mdot = ca.jtimes(M.reshape((n * n, 1)), q, dq).reshape((n, n))
