@@ -165,6 +165,31 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return 1 if failed or not result.certified else 0
 
 
+def _add_codegen(p: argparse.ArgumentParser) -> None:
+    _add_task(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="the package folder to write")
+    p.add_argument(
+        "--iterations",
+        type=int,
+        metavar="N",
+        help="compile in the u_l of trial N of the ILC run (default: [ilc].iterations)",
+    )
+    p.add_argument("--force", action="store_true", help="replace a non-empty --out folder")
+
+
+def _cmd_codegen(args: argparse.Namespace) -> int:
+    from rcopt.codegen import check_example, require_compiler, write_package
+    from rcopt.problem import load_problem, resolve_task
+
+    require_compiler()
+    spec = load_problem(resolve_task(args.task))
+    result = write_package(spec, args.out, iterations=args.iterations, force=args.force)
+    print(result.summary())
+    rel = check_example(result)
+    print(f"C example: RMS error agrees with the Python sampled-data loop to {rel:.2g} relative")
+    return 0 if rel <= 1e-9 else 1
+
+
 #: Subcommands: name -> (help, argument adder, handler). Later capabilities add theirs here.
 _COMMANDS: dict[
     str,
@@ -186,6 +211,11 @@ _COMMANDS: dict[
         "design the references, run the learning trials, certify, generate C and write a report",
         _add_design,
         _cmd_design,
+    ),
+    "codegen": (
+        "generate the C99 controller package (controller step, tables, learning update, example)",
+        _add_codegen,
+        _cmd_codegen,
     ),
 }
 

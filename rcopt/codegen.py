@@ -106,6 +106,7 @@ __all__ = [
     "require_compiler",
     "build_example",
     "run_example",
+    "check_example",
 ]
 
 #: Flags the tests and ``rcopt codegen`` compile the package with (no warning allowed).
@@ -567,11 +568,15 @@ class CodegenResult:
     files: tuple[str, ...]
     """File names in the package."""
     trial: int
-    """The trial of the ILC run (``rcopt simulate --iterations trial``) whose u_l is compiled in."""
+    """The trial of the ILC run whose u_l is compiled in."""
     rms_continuous_rad: float
-    """RMS error of that trial in rcopt.simulation (continuous-time controller), rad."""
+    """RMS error of that trial in ``rcopt simulate --iterations trial`` (continuous-time
+    controller, learning in its own loop), rad."""
     rms_sampled_rad: float
-    """RMS error of the same trial with the sampled-data controller (:class:`SampledDataLoop`)."""
+    """RMS error of the trial with the sampled-data controller and the compiled-in u_l
+    (:class:`SampledDataLoop`): what the example prints, rad."""
+    learning: str
+    """Where u_l was learned: ``"sampled"`` or ``"simulation"``."""
     n_samples: int
     """N + 1."""
     memory: PackageMemory
@@ -593,7 +598,7 @@ class CodegenResult:
             f"RMS error trial {self.trial}: {self.rms_continuous_rad:.10g} rad (rcopt simulate, "
             "continuous-time controller)",
             f"RMS error trial {self.trial}: {self.rms_sampled_rad:.10g} rad (sampled-data "
-            f"controller, Python), {rel:+.3g} relative",
+            f"controller, Python, u_l learned in the {self.learning} loop), {rel:+.3g} relative",
             f"memory: tables {m.tables} B const, state {m.controller_state} B, step work "
             f"{m.step_work} B (+ {m.step_locals} B of locals), learning buffers {m.learning} B",
         ])
@@ -629,13 +634,15 @@ def write_package(
     iterations: int | None = None,
     force: bool = False,
     reference: Any | None = None,
+    learning: str = "sampled",
 ) -> CodegenResult:
     """Generate the C99 controller package of ``spec`` into ``out_dir``, atomically.
 
-    Runs :func:`rcopt.simulation.simulate` for ``iterations`` trials (default
-    ``[ilc].iterations``) and compiles in the learning input u_l of its last trial, then writes
-    the package (see the module docstring) into a temporary folder next to ``out_dir`` and
-    renames it into place.
+    Runs the ILC for ``iterations`` trials (default ``[ilc].iterations``) and compiles in the
+    learning input u_l of its last trial, then writes the package (see the module docstring)
+    into a temporary folder next to ``out_dir`` and renames it into place.
+    :func:`rcopt.simulation.simulate` runs the same trials with the continuous-time controller
+    for comparison (:attr:`CodegenResult.rms_continuous_rad`).
 
     Parameters
     ----------
@@ -649,6 +656,12 @@ def write_package(
         Replace a non-empty ``out_dir``.
     reference : callable or tuple, optional
         As for :func:`rcopt.simulation.simulate`.
+    learning : {"sampled", "simulation"}
+        Where the compiled-in u_l is learned: ``"sampled"`` (default) by the sampled-data loop
+        itself (:meth:`SampledDataLoop.run_trials` from u_l = 0, what ``rcopt_ilc_update``
+        does on the target), ``"simulation"`` by :func:`rcopt.simulation.simulate` (the
+        continuous-time controller; that u_l fits the sampled loop less well, see
+        docs/codegen.md).
 
     Returns
     -------
@@ -665,14 +678,19 @@ def write_package(
     n_trials = spec.ilc.iterations if iterations is None else int(
         check_scalar("iterations", iterations, integer=True, positive=True)
     )
+    learn = check_choice("learning", learning, ("sampled", "simulation"))
     sim = simulate(spec, reference=loop.reference_half, iterations=n_trials, progress=False)
     trial = sim.n_trials
-    u_l = np.asarray(sim.last.u_l, dtype=float)
-    v = loop.state_from_u_l(u_l)
     N = loop.n_steps
     noise = _noise_of_trial(spec, trial, (N + 1, spec.n_joints))
-    sampled = loop.run_trial(u_l, noise=noise)
-    files, memory = _package_files(spec, loop, u_l, v, noise, trial)
+    if learn == "simulation":
+        u_l = np.asarray(sim.last.u_l, dtype=float)
+        sampled = loop.run_trial(u_l, noise=noise)
+    else:
+        sampled = loop.run_trials(loop.law.initial_state(N + 1), trial, noise=noise)[-1]
+        u_l = sampled.u_l
+    v = loop.state_from_u_l(u_l)
+    files, memory = _package_files(spec, loop, u_l, v, noise, trial, learn)
     parent = out.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
@@ -686,7 +704,7 @@ def write_package(
     return CodegenResult(
         out_dir=out, files=tuple(sorted(files)), trial=trial,
         rms_continuous_rad=float(sim.rms_rad[-1]), rms_sampled_rad=sampled.rms_rad,
-        n_samples=N + 1, memory=memory, loop=loop, v=v, noise=noise,
+        n_samples=N + 1, memory=memory, loop=loop, v=v, noise=noise, learning=learn,
     )
 
 
@@ -1278,7 +1296,8 @@ Generated by rcopt $version with `rcopt codegen` from `$source`. Do not edit; re
 The sampled-data repetitive controller of the problem: computed torque on the nominal model,
 the disturbance observer (form $observer) discretised by one explicit Euler step over the
 sample time h = $h s with q, dq and tau held, the reference and the learned feed-forward
-u_l as tables ($n_samples samples, u_l of trial $trial of `rcopt simulate --iterations $trial`),
+u_l as tables ($n_samples samples, u_l of trial $trial of the ILC run, learned in the
+$learn_where loop),
 and the anticipatory learning law (ERRATA 3; $learning) for learning on the target between trials.
 
 - `rcopt_controller.h`: the API (`rcopt_controller_step`, `rcopt_ilc_update`,
@@ -1329,6 +1348,7 @@ def _package_files(
     v: np.ndarray,
     noise: np.ndarray | None,
     trial: int,
+    learn_where: str = "sampled",
 ) -> tuple[dict[str, str], PackageMemory]:
     """The package's files (name -> text) and its memory numbers."""
     from rcopt import __version__
@@ -1407,7 +1427,7 @@ def _package_files(
     readme = Template(_README).substitute(
         common, observer=spec.observer.form if spec.observer.enabled else "none",
         h=repr(loop.sample_time_s), n_samples=N + 1, n=n, trial=trial,
-        learning=loop.law.describe_gains(), casadi=ca.__version__,
+        learning=loop.law.describe_gains(), casadi=ca.__version__, learn_where=learn_where,
         scale_name=", `rcopt_ilc_scale`" if scale else "", tables_b=memory.tables,
         state_b=8 * n_obs, tau_b=8 * n, work_b=memory.step_work, locals=locals_step,
         learning_b=memory.learning,
@@ -1506,3 +1526,18 @@ def run_example(executable: str | Path, trials: int = 1) -> list[float]:
             "expected 0."
         )
     return [float(m) for m in re.findall(r"RMS error (\S+) rad", proc.stdout)]
+
+
+def check_example(result: CodegenResult) -> float:
+    """Build the example of a written package in a temporary folder, run one trial, and return
+    the relative difference of its RMS error to :attr:`CodegenResult.rms_sampled_rad`.
+
+    Raises
+    ------
+    CompilerNotFoundError
+        Without a C compiler or when the package does not compile cleanly.
+    """
+    with tempfile.TemporaryDirectory(prefix="rcopt-codegen-build-") as tmp:
+        exe = build_example(result.out_dir, tmp)
+        rms_c = run_example(exe, 1)[0]
+    return abs(rms_c - result.rms_sampled_rad) / result.rms_sampled_rad
