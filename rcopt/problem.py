@@ -496,6 +496,13 @@ class _Ctx:
         self.source = source
         self.n = n_joints
 
+    def missing_section(self, name: str, cls: type) -> ProblemFileError:
+        what = (cls.__doc__ or "").strip().splitlines()[0]
+        what = what.split(":", 1)[1].strip().rstrip(".") if ":" in what else what
+        return ProblemFileError(
+            f"{self.source}: [{name}] is missing; expected a [{name}] section ({what})."
+        )
+
     def fail(self, key: str, value: Any, expected: str) -> ProblemFileError:
         text = repr(value)
         if len(text) > 80:
@@ -636,7 +643,7 @@ def _parse_section(ctx: _Ctx, cls: type, table: Any, name: str) -> Any:
             elif meta.get("always"):
                 values[fname] = _parse_section(ctx, meta["cls"], {}, sub)
             elif meta.get("required"):
-                raise ctx.fail(f"[{sub}]", None, "a section (it is required)")
+                raise ctx.missing_section(sub, meta["cls"])
             continue
         if fname not in table:
             if f.default is dataclasses.MISSING:
@@ -804,7 +811,7 @@ def load_problem(path: str | Path) -> ProblemSpec:
             )
     robot = data.get("robot")
     if robot is None:
-        raise ctx.fail("[robot]", None, "a section (it is required)")
+        raise ctx.missing_section("robot", RobotSpec)
     if not isinstance(robot, dict):
         raise ctx.fail("[robot]", robot, "a table (section)")
     masses = robot.get("masses")
@@ -821,7 +828,7 @@ def load_problem(path: str | Path) -> ProblemSpec:
         elif meta.get("always"):
             values[name] = _parse_section(ctx, meta["cls"], {}, name)
         elif meta.get("required"):
-            raise ctx.fail(f"[{name}]", None, "a section (it is required)")
+            raise ctx.missing_section(name, meta["cls"])
         else:
             values[name] = None
     spec = ProblemSpec(**values)

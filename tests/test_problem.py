@@ -140,7 +140,7 @@ def test_missing_section_is_an_error(tmp_path, capsys):
     path.write_text(text[:start] + text[end:])
     code, _, err = _run_check(path, capsys)
     assert code == 2
-    assert "[controller]" in err and "required" in err and str(path) in err
+    assert "[controller] is missing; expected a [controller] section" in err and str(path) in err
 
 
 def test_missing_key_is_an_error(tmp_path):
