@@ -113,8 +113,8 @@ def check_increasing(name: str, value: Any, *, min_size: int = 2) -> np.ndarray:
     if np.any(steps <= 0):
         k = int(np.argmax(steps <= 0))
         raise InputError(
-            f"{name} is not strictly increasing: entry {k} = {arr[k]!r} is followed by "
-            f"{arr[k + 1]!r}; expected strictly increasing values."
+            f"{name} is not strictly increasing: entry {k} = {float(arr[k])!r} is followed by "
+            f"{float(arr[k + 1])!r}; expected strictly increasing values."
         )
     return arr
 
