@@ -365,7 +365,7 @@ class ObserverSpec:
     )
     gain: tuple[float, ...] = _f(
         "joint+",
-        "1/s (A), kg m^2/s per kg m^2 (B)",
+        "1/s (A), kg m^2/s (B)",
         "Form A: the diagonal of K. Form B: the diagonal of Y = X^-1 in ERRATA's notation "
         "(L = Y M^-1, p = Y qd).",
     )
