@@ -185,9 +185,10 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     spec = load_problem(resolve_task(args.task))
     result = write_package(spec, args.out, iterations=args.iterations, force=args.force)
     print(result.summary())
-    rel = check_example(result)
-    print(f"C example: RMS error agrees with the Python sampled-data loop to {rel:.2g} relative")
-    return 0 if rel <= 1e-9 else 1
+    rel_sampled, rel_continuous = check_example(result)
+    print(f"C example: sampled-data trial agrees with the Python loop to {rel_sampled:.2g}, "
+          f"--continuous with rcopt simulate to {rel_continuous:.2g} relative")
+    return 0 if max(rel_sampled, rel_continuous) <= 1e-9 else 1
 
 
 #: Subcommands: name -> (help, argument adder, handler). Later capabilities add theirs here.

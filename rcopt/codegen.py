@@ -305,6 +305,55 @@ def plant_function(spec: ProblemSpec) -> ca.Function:
     )
 
 
+def simulation_step_function(spec: ProblemSpec) -> tuple[ca.Function, np.ndarray]:
+    """rcopt.simulation's own RK4 step, for the example's continuous-time check.
+
+    Wraps :attr:`rcopt.simulation.ClosedLoopRollout.step` (the feedback and the observer
+    evaluated at the RK4 stage times, u_l held) with the gains compiled in and the disturbance
+    and base motion computed from t.
+
+    Returns
+    -------
+    casadi.Function ``rcopt_sim_rk4(t, x, u_l, noise, ref) -> x_next``
+        x = (q, dq, z), shape (2 n + n_z,); ``ref`` shape (9 n,): q_r, dq_r, ddq_r at t,
+        t + h/2 and t + h.
+    numpy.ndarray
+        The gains vector (Kp, Kd, observer gain) used, shape (3 n,).
+    """
+    from rcopt.simulation import ClosedLoopRollout
+
+    n = spec.n_joints
+    h = spec.simulation.sample_time_s
+    moving = _base_expr(spec, ca.SX.sym("t")) is not None
+    rollout = ClosedLoopRollout(
+        arm_from_parameters(spec.plant.parameters(spec.robot)),
+        arm_from_parameters(spec.robot.parameters()),
+        observer_form=spec.observer.form if spec.observer.enabled else "none",
+        n_steps=1, sample_time_s=h, torque_limit=spec.controller.torque_limit,
+        moving_base=moving, backend="vm",
+    )
+    params = np.concatenate([spec.controller.Kp, spec.controller.Kd,
+                             np.asarray(spec.observer.gain, dtype=float)])
+    nx = rollout.layout.nx
+    t = ca.SX.sym("t")
+    x = ca.SX.sym("x", nx)
+    u_l = ca.SX.sym("u_l", n)
+    noise = ca.SX.sym("noise", n)
+    ref = ca.SX.sym("ref", 9 * n)
+    stages = []
+    for j, c in enumerate((0.0, 0.5 * h, h)):
+        parts = [ref[3 * n * j : 3 * n * (j + 1)], _disturbance_expr(spec, t + c)]
+        base = _base_expr(spec, t + c)
+        if base is not None:
+            parts.append(base)
+        stages.append(ca.vertcat(*parts))
+    x_next, _, _ = rollout.step(x, ca.DM.zeros(rollout.layout.n_sums), ca.vertcat(u_l, noise),
+                                ca.vertcat(*stages), ca.DM(params))
+    fn = ca.Function("rcopt_sim_rk4", [t, x, u_l, noise, ref], [ca.densify(x_next)],
+                     ["t", "x", "u_l", "noise", "ref"], ["x_next"], {"cse": True})
+    return fn, params
+
+
 # --------------------------------------------------------------------------------------------
 # The Python side of the sampled-data loop
 # --------------------------------------------------------------------------------------------
@@ -577,6 +626,8 @@ class CodegenResult:
     (:class:`SampledDataLoop`): what the example prints, rad."""
     learning: str
     """Where u_l was learned: ``"sampled"`` or ``"simulation"``."""
+    u_l_simulation: np.ndarray = field(repr=False)
+    """u_l of the trial in rcopt.simulation (the example's ``--continuous`` check uses it)."""
     n_samples: int
     """N + 1."""
     memory: PackageMemory
@@ -690,7 +741,8 @@ def write_package(
         sampled = loop.run_trials(loop.law.initial_state(N + 1), trial, noise=noise)[-1]
         u_l = sampled.u_l
     v = loop.state_from_u_l(u_l)
-    files, memory = _package_files(spec, loop, u_l, v, noise, trial, learn)
+    files, memory = _package_files(spec, loop, u_l, v, noise, trial, learn,
+                                   np.asarray(sim.last.u_l, dtype=float))
     parent = out.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
@@ -705,6 +757,7 @@ def write_package(
         out_dir=out, files=tuple(sorted(files)), trial=trial,
         rms_continuous_rad=float(sim.rms_rad[-1]), rms_sampled_rad=sampled.rms_rad,
         n_samples=N + 1, memory=memory, loop=loop, v=v, noise=noise, learning=learn,
+        u_l_simulation=np.asarray(sim.last.u_l, dtype=float),
     )
 
 
@@ -1036,6 +1089,15 @@ extern const double rcopt_plant_noise_table[];
 /* x_next = RK4 step of the plant from x at t_k = k h with the torque tau held. */
 int rcopt_plant_step(int k, const double *x, const double *tau, double *x_next);
 
+/* The continuous-time check (`rcopt_example --continuous`): rcopt.simulation's own RK4 step of
+ * plant and controller together, the feedback and the observer evaluated at the RK4 stage
+ * times, u_l of trial RCOPT_TRIAL of `rcopt simulate` held; state (q, dq, z). */
+#define RCOPT_SIM_N_STATES $sim_nx
+extern const double rcopt_sim_x0[RCOPT_SIM_N_STATES];
+extern const double rcopt_sim_ref_mid_table[];
+extern const double rcopt_sim_u_l_table[];
+int rcopt_sim_step(int k, const double *x, double *x_next);
+
 #ifdef __cplusplus
 }
 #endif
@@ -1069,6 +1131,45 @@ int rcopt_plant_step(int k, const double *x, const double *tau, double *x_next)
     res[0] = x_next;
     return rcopt_plant_rk4(arg, res, iw, w, 0) ? RCOPT_ERR_EVAL : RCOPT_OK;
 }
+
+const double rcopt_sim_x0[RCOPT_SIM_N_STATES] = $sim_x0;
+
+int rcopt_sim_step(int k, const double *x, double *x_next)
+{
+    static const double zero[RCOPT_N_JOINTS] = {0};
+    const casadi_real *arg[$sim_sz_arg];
+    casadi_real *res[$sim_sz_res];
+    casadi_int iw[$sim_sz_iw_alloc];
+    casadi_real w[$sim_sz_w_alloc];
+    double ref[9 * RCOPT_N_JOINTS];
+    double t;
+    int j;
+    const int n3 = 3 * RCOPT_N_JOINTS;
+    if (k < 0 || k >= RCOPT_N_SAMPLES - 1) {
+        return RCOPT_ERR_RANGE;
+    }
+    for (j = 0; j < RCOPT_N_JOINTS; ++j) {
+        size_t a = (size_t)k * RCOPT_N_JOINTS + (size_t)j, b = a + RCOPT_N_JOINTS;
+        ref[j] = rcopt_q_r_table[a];
+        ref[RCOPT_N_JOINTS + j] = rcopt_dq_r_table[a];
+        ref[2 * RCOPT_N_JOINTS + j] = rcopt_ddq_r_table[a];
+        ref[n3 + j] = rcopt_sim_ref_mid_table[(size_t)k * n3 + (size_t)j];
+        ref[n3 + RCOPT_N_JOINTS + j] = rcopt_sim_ref_mid_table[(size_t)k * n3 + RCOPT_N_JOINTS + j];
+        ref[n3 + 2 * RCOPT_N_JOINTS + j]
+            = rcopt_sim_ref_mid_table[(size_t)k * n3 + 2 * RCOPT_N_JOINTS + j];
+        ref[2 * n3 + j] = rcopt_q_r_table[b];
+        ref[2 * n3 + RCOPT_N_JOINTS + j] = rcopt_dq_r_table[b];
+        ref[2 * n3 + 2 * RCOPT_N_JOINTS + j] = rcopt_ddq_r_table[b];
+    }
+    t = (double)k * RCOPT_SAMPLE_TIME_S;
+    arg[0] = &t;
+    arg[1] = x;
+    arg[2] = rcopt_sim_u_l_table + (size_t)k * RCOPT_N_JOINTS;
+    arg[3] = RCOPT_PLANT_NOISE ? rcopt_plant_noise_table + (size_t)k * RCOPT_N_JOINTS : zero;
+    arg[4] = ref;
+    res[0] = x_next;
+    return rcopt_sim_rk4(arg, res, iw, w, 0) ? RCOPT_ERR_EVAL : RCOPT_OK;
+}
 """)
 
 _MAIN = Template(r"""/* main.c: example of the controller of task "$task" (rcopt $version).
@@ -1076,6 +1177,9 @@ _MAIN = Template(r"""/* main.c: example of the controller of task "$task" (rcopt
  *   ./rcopt_example [TRIALS]      run TRIALS trials (default 1) against the generated plant,
  *                                 learning between them with rcopt_ilc_update; prints the RMS
  *                                 error sqrt(mean_k |q_r(t_k) - q(t_k)|^2) of each trial.
+ *   ./rcopt_example --continuous  one trial of rcopt.simulation's continuous-time loop (its
+ *                                 RK4 step, generated), with the u_l of trial RCOPT_TRIAL of
+ *                                 `rcopt simulate`: prints the RMS error that it prints.
  *   ./rcopt_example --bench [R]   time R passes (default 200) of RCOPT_N_SAMPLES - 1 controller
  *                                 steps; prints the fastest of 5 runs in ns per step.
  *
@@ -1137,6 +1241,31 @@ static int run_trial(const rcopt_tables *tab, double *rms, double *q_final)
     return RCOPT_OK;
 }
 
+/* One trial of rcopt.simulation's continuous-time loop (the check against `rcopt simulate`). */
+static int run_continuous(double *rms)
+{
+    double x[RCOPT_SIM_N_STATES], x_next[RCOPT_SIM_N_STATES];
+    double sum = 0.0, e;
+    int k, j, rc;
+    memcpy(x, rcopt_sim_x0, sizeof x);
+    for (k = 0; k < RCOPT_N_SAMPLES; ++k) {
+        for (j = 0; j < RCOPT_N_JOINTS; ++j) {
+            e = rcopt_q_r_table[(size_t)k * RCOPT_N_JOINTS + (size_t)j] - x[j];
+            sum += e * e;
+        }
+        if (k == RCOPT_N_SAMPLES - 1) {
+            break;
+        }
+        rc = rcopt_sim_step(k, x, x_next);
+        if (rc) {
+            return rc;
+        }
+        memcpy(x, x_next, sizeof x);
+    }
+    *rms = sqrt(sum / RCOPT_N_SAMPLES);
+    return RCOPT_OK;
+}
+
 static double now_s(void)
 {
     struct timespec ts;
@@ -1193,6 +1322,16 @@ int main(int argc, char **argv)
     rcopt_tables_init(&tab);
     if (argc > 1 && strcmp(argv[1], "--bench") == 0) {
         return bench(&tab, argc > 2 ? atoi(argv[2]) : 200);
+    }
+    if (argc > 1 && strcmp(argv[1], "--continuous") == 0) {
+        rc = run_continuous(&rms);
+        if (rc) {
+            fprintf(stderr, "continuous-time trial failed: error %d\n", rc);
+            return 1;
+        }
+        printf("continuous-time trial %d (rcopt simulate): RMS error %.17g rad\n", RCOPT_TRIAL,
+               rms);
+        return 0;
     }
     if (argc > 1) {
         trials = atoi(argv[1]);
@@ -1349,6 +1488,7 @@ def _package_files(
     noise: np.ndarray | None,
     trial: int,
     learn_where: str = "sampled",
+    u_l_simulation: np.ndarray | None = None,
 ) -> tuple[dict[str, str], PackageMemory]:
     """The package's files (name -> text) and its memory numbers."""
     from rcopt import __version__
@@ -1358,7 +1498,12 @@ def _package_files(
     fns = loop.functions
     ctl = [fns["step"], fns["observer_init"]] + ([fns["ilc_scale"]] if "ilc_scale" in fns else [])
     ctl_c, ctl_h = _generate(ctl, "rcopt_controller_casadi")
-    plant_c, plant_h = _generate([fns["plant"]], "rcopt_plant_casadi")
+    sim_fn, _ = simulation_step_function(spec)
+    plant_c, plant_h = _generate([fns["plant"], sim_fn], "rcopt_plant_casadi")
+    sim_sz = _work_sizes(plant_c, "rcopt_sim_rk4")
+    sim_x0 = np.concatenate([loop.x0, loop.z0])
+    ref_mid = np.hstack([a[1::2] for a in loop.reference_half])  # (N, 3n) at t_k + h/2
+    u_sim = u_l if u_l_simulation is None else u_l_simulation
     step = _work_sizes(ctl_c, "rcopt_ctl_step")
     init = _work_sizes(ctl_c, "rcopt_obs_init")
     plant = _work_sizes(plant_c, "rcopt_plant_rk4")
@@ -1410,11 +1555,19 @@ def _package_files(
         "",
         _c_array("rcopt_plant_noise_table", noise if noise is not None else np.zeros(1),
                  "noise torque per sample, N m"),
+        _c_array("rcopt_sim_ref_mid_table", ref_mid,
+                 "q_r, dq_r, ddq_r at t_k + h/2 (N rows of 3 n), for --continuous"),
+        _c_array("rcopt_sim_u_l_table", u_sim,
+                 f"u_l of trial {trial} in rcopt.simulation, N m, for --continuous"),
     ])
-    plant_header = _PLANT_HEADER.substitute(common, nx=2 * n, has_noise=int(noise is not None))
+    plant_header = _PLANT_HEADER.substitute(common, nx=2 * n, has_noise=int(noise is not None),
+                                            sim_nx=sim_x0.size)
     plant_source = _PLANT_SOURCE.substitute(
         common, x0=_c_vec(loop.x0), sz_arg=alloc(plant["sz_arg"]), sz_res=alloc(plant["sz_res"]),
         sz_iw_alloc=alloc(plant["sz_iw"]), sz_w_alloc=alloc(plant["sz_w"]),
+        sim_x0=_c_vec(sim_x0), sim_sz_arg=alloc(sim_sz["sz_arg"]),
+        sim_sz_res=alloc(sim_sz["sz_res"]), sim_sz_iw_alloc=alloc(sim_sz["sz_iw"]),
+        sim_sz_w_alloc=alloc(sim_sz["sz_w"]),
     )
     table_b = 8 * (N + 1) * n
     memory = PackageMemory(
@@ -1515,11 +1668,15 @@ def build_example(
     return exe
 
 
-def run_example(executable: str | Path, trials: int = 1) -> list[float]:
-    """Run the example for ``trials`` trials and return the RMS error it prints per trial, rad."""
-    proc = subprocess.run(
-        [str(executable), str(int(trials))], capture_output=True, text=True, check=False
-    )
+def run_example(executable: str | Path, trials: int = 1, *, continuous: bool = False
+                ) -> list[float]:
+    """Run the example for ``trials`` trials and return the RMS error it prints per trial, rad.
+
+    With ``continuous``, run its continuous-time check instead (one value: the RMS error of
+    rcopt.simulation's loop for the compiled-in trial).
+    """
+    argv = [str(executable), "--continuous" if continuous else str(int(trials))]
+    proc = subprocess.run(argv, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise InputError(
             f"{executable} exited with {proc.returncode}: {proc.stderr.strip()[:300]}; "
@@ -1528,9 +1685,17 @@ def run_example(executable: str | Path, trials: int = 1) -> list[float]:
     return [float(m) for m in re.findall(r"RMS error (\S+) rad", proc.stdout)]
 
 
-def check_example(result: CodegenResult) -> float:
-    """Build the example of a written package in a temporary folder, run one trial, and return
-    the relative difference of its RMS error to :attr:`CodegenResult.rms_sampled_rad`.
+def check_example(result: CodegenResult) -> tuple[float, float]:
+    """Build the example of a written package in a temporary folder and check its two trials.
+
+    Returns
+    -------
+    rel_sampled : float
+        Relative difference of the example's RMS error (sampled-data controller) to
+        :attr:`CodegenResult.rms_sampled_rad` (the Python side of the same loop).
+    rel_continuous : float
+        Relative difference of ``rcopt_example --continuous`` to
+        :attr:`CodegenResult.rms_continuous_rad` (``rcopt simulate``, same trial).
 
     Raises
     ------
@@ -1540,4 +1705,6 @@ def check_example(result: CodegenResult) -> float:
     with tempfile.TemporaryDirectory(prefix="rcopt-codegen-build-") as tmp:
         exe = build_example(result.out_dir, tmp)
         rms_c = run_example(exe, 1)[0]
-    return abs(rms_c - result.rms_sampled_rad) / result.rms_sampled_rad
+        rms_cont = run_example(exe, continuous=True)[0]
+    return (abs(rms_c - result.rms_sampled_rad) / result.rms_sampled_rad,
+            abs(rms_cont - result.rms_continuous_rad) / result.rms_continuous_rad)
