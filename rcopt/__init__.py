@@ -7,6 +7,7 @@ formulation in the project's ERRATA.
 
 from __future__ import annotations
 
+from rcopt.codegen import CodegenResult, SampledDataLoop, write_package
 from rcopt.controller import compose_torque, computed_torque_function, saturate
 from rcopt.dynamics import ArmParameters, PlanarArm, planar_arm
 from rcopt.errors import (
@@ -86,6 +87,9 @@ __all__ = [
     "SimulationResult",
     "TrialSignals",
     "simulate",
+    "CodegenResult",
+    "SampledDataLoop",
+    "write_package",
     "write_outputs",
     "ErrorSystem",
     "IlcAnalysis",
