@@ -390,6 +390,7 @@ def metrics_dict(result: ReportInput, *, report_s: float | None = None) -> dict[
         "codegen": None if cg is None else {
             "status": cg.status,
             "message": cg.message,
+            "method": cg.method,
             "files": sorted(f"codegen/{k}" for k in cg.files),
             "wall_s": cg.wall_s,
         },
@@ -863,7 +864,8 @@ def _render_markdown(result: ReportInput, metrics: Mapping[str, Any], report_s: 
     lines += _md_table(_SUMMARY_COLS, _summary_rows(result))
     lines += ["", "## Figures", ""]
     for name, caption in FIGURES:
-        lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
+        alt = name.removesuffix(".png").replace("_", " ")
+        lines += [f"![{alt}]({name})", "", f"*{caption}*", ""]
     lines += ["## Reference design", ""]
     lines += _md_table(_DESIGN_COLS, _design_rows(result))
     lines += ["", "## Stability", ""]
