@@ -1,0 +1,297 @@
+"""Tests of rcopt.codegen: the generated C99 controller package.
+
+Oracles: agreement of independent evaluations of the same loop (the generated C compiled by gcc
+against CasADi's virtual machine and rcopt.ilc's numpy learning law; the generated copy of
+rcopt.simulation's RK4 step against rcopt.simulation's compiled rollout), invariants of the
+package (it compiles with -Werror under gcc, make and cmake; no heap, no mutable global or
+static state, seen in the object files' symbol tables), and the acceptance lines of issue 7
+(same RMS as rcopt simulate to 1e-9, a step within 1 us, atomic --out, compiler message).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rcopt.codegen as cg
+from rcopt.cli import main
+from rcopt.errors import CompilerNotFoundError, InputError, OutputExistsError
+from rcopt.problem import load_problem
+from rcopt.simulation import find_compiler, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+PAINTING = ROOT / "problems" / "painting.toml"
+ITERATIONS = 3
+
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler (gcc, cc, $CC)")
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return load_problem(PAINTING)
+
+
+@pytest.fixture(scope="module")
+def package(spec, tmp_path_factory):
+    """The painting package with the u_l of trial 3, written once for the module."""
+    out = tmp_path_factory.mktemp("codegen") / "painting"
+    return cg.write_package(spec, out, iterations=ITERATIONS)
+
+
+@pytest.fixture(scope="module")
+def example(package, tmp_path_factory):
+    """The example compiled with gcc -std=c99 -Wall -Wextra -Werror -O2."""
+    if find_compiler() is None:
+        pytest.skip("no C compiler (gcc, cc, $CC)")
+    return cg.build_example(package.out_dir, tmp_path_factory.mktemp("build"))
+
+
+def _variant(spec):
+    """Other branches: torque-form law with a Q-filter and Delta = 5 samples, observer B,
+    active saturation."""
+    return dataclasses.replace(
+        spec,
+        ilc=dataclasses.replace(spec.ilc, form="torque", kp=(400.0, 150.0), kd=(40.0, 15.0),
+                                Delta_s=0.005, q_filter_cutoff_hz=20.0),
+        observer=dataclasses.replace(spec.observer, form="B", gain=(50.0, 20.0)),
+        controller=dataclasses.replace(spec.controller, torque_limit=(250.0, 60.0)),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# The package
+# --------------------------------------------------------------------------------------------
+
+
+def test_package_has_the_promised_files(package):
+    names = set(package.files)
+    for required in ("README.md", "main.c", "Makefile", "CMakeLists.txt", "rcopt_controller.h",
+                     "rcopt_controller.c", "rcopt_controller_casadi.c", "rcopt_plant.c"):
+        assert required in names
+        assert (package.out_dir / required).is_file()
+    header = (package.out_dir / "rcopt_controller.h").read_text()
+    for api in ("rcopt_controller_step", "rcopt_ilc_update", "rcopt_set_feedforward",
+                "RCOPT_STEP_WORK_SIZE", "RCOPT_ILC_WORK_SIZE", "RCOPT_N_SAMPLES 6001"):
+        assert api in header
+    # the casadi Functions are named, and their names are the C symbols
+    code = (package.out_dir / "rcopt_controller_casadi.c").read_text()
+    assert "int rcopt_ctl_step(const casadi_real** arg" in code
+    assert "rcopt_ilc_scale" in code  # painting uses the scaled law
+
+
+def test_tables_are_the_reference_and_learning_input(package):
+    text = (package.out_dir / "rcopt_controller_data.c").read_text()
+
+    def table(name):
+        body = re.search(rf"{name}\[\d+\] = \{{(.*?)\}};", text, re.S).group(1)
+        return np.array([float(x) for x in body.replace("\n", " ").split(",")])
+
+    loop = package.loop
+    np.testing.assert_array_equal(table("rcopt_q_r_table"), loop.q_r.ravel())
+    np.testing.assert_array_equal(table("rcopt_ddq_r_table"), loop.ddq_r.ravel())
+    np.testing.assert_array_equal(table("rcopt_ilc_state_table"), package.v.ravel())
+    u_l = loop.law.learning_input(package.v)
+    np.testing.assert_allclose(table("rcopt_u_l_table"), u_l.ravel(), rtol=1e-13, atol=1e-12)
+
+
+@needs_cc
+def test_no_heap_and_no_mutable_global_or_static_state(package, tmp_path):
+    """The controller's object files have no .data/.bss symbols and call no allocator."""
+    cc = find_compiler()
+    for src in ("rcopt_controller.c", "rcopt_controller_casadi.c", "rcopt_controller_data.c"):
+        obj = tmp_path / (src + ".o")
+        subprocess.run([cc, *cg.CODEGEN_CFLAGS, "-c", "-o", str(obj), str(package.out_dir / src)],
+                       check=True)
+        nm = shutil.which("nm")
+        if nm is None:
+            pytest.skip("nm not found")
+        symbols = subprocess.run([nm, str(obj)], capture_output=True, text=True,
+                                 check=True).stdout.split("\n")
+        mutable = [s for s in symbols if re.match(r"^\S*\s+[bBdDcC]\s", s)]
+        assert not mutable, f"{src}: mutable data {mutable}"
+        undefined = {s.split()[-1] for s in symbols if re.match(r"^\s+U\s", s)}
+        assert not undefined & {"malloc", "calloc", "realloc", "free"}, src
+
+
+def test_silence_unused_casts_every_parameter():
+    code = "static int f(const double** arg, double* w, int mem) {\n  return 0;\n}\n"
+    fixed = cg._silence_unused(code)
+    assert "(void)arg; (void)w; (void)mem;" in fixed
+    assert cg._silence_unused("int g(void) {\n}\n") == "int g(void) {\n}\n"
+
+
+# --------------------------------------------------------------------------------------------
+# C against Python
+# --------------------------------------------------------------------------------------------
+
+
+def test_c_trials_match_the_python_loop(package, example):
+    """Three trials on the target (controller step, plant, rcopt_ilc_update with Delta and the
+    scaled law) against SampledDataLoop with rcopt.ilc's update: to 1e-9 relative."""
+    rms_c = cg.run_example(example, 3)
+    trials = package.loop.run_trials(package.v, 3)
+    rms_py = [t.rms_rad for t in trials]
+    assert len(rms_c) == 3
+    np.testing.assert_allclose(rms_c, rms_py, rtol=1e-9)
+    assert rms_c[0] == pytest.approx(package.rms_sampled_rad, rel=1e-9)
+    assert rms_c[2] < 0.5 * rms_c[0]  # the learning on the target works
+
+
+def test_continuous_check_prints_the_rms_of_rcopt_simulate(spec, package, example):
+    """Acceptance: the example prints the RMS error of `rcopt simulate` for the same trial."""
+    rms_cont = cg.run_example(example, continuous=True)[0]
+    sim = simulate(spec, iterations=ITERATIONS, progress=False)  # independently, own reference
+    assert rms_cont == pytest.approx(sim.rms_rad[-1], rel=1e-9)
+    assert rms_cont == pytest.approx(package.rms_continuous_rad, rel=1e-9)
+
+
+def test_cli_simulate_prints_the_same_rms(package, example, capsys):
+    assert main(["simulate", "--task", str(PAINTING), "--iterations", str(ITERATIONS),
+                 "--no-progress"]) == 0
+    printed = re.search(rf"RMS error trial {ITERATIONS}: (\S+) rad", capsys.readouterr().out)
+    rms_cont = cg.run_example(example, continuous=True)[0]
+    assert float(printed.group(1)) == pytest.approx(rms_cont, rel=5e-4)  # printed to 4 digits
+
+
+def test_sampled_data_is_close_to_continuous_and_euler_beats_rk4(spec, package):
+    """How far the deployed (sampled) loop is from the simulator's continuous-time one, trial 1
+    (u_l = 0): within 3 %; the Euler observer step is closer than RK4 with p held."""
+    sim = simulate(spec, reference=package.loop.reference_half, iterations=1, progress=False)
+    zero = np.zeros_like(package.loop.q_r)
+    euler = package.loop.run_trial(zero).rms_rad
+    rk4 = cg.SampledDataLoop(spec, reference=package.loop.reference_half,
+                             observer_step="rk4").run_trial(zero).rms_rad
+    cont = sim.rms_rad[0]
+    assert abs(euler - cont) / cont < 0.03
+    assert abs(euler - cont) < 0.5 * abs(rk4 - cont)
+    # after learning, trial 3: sampled-data ILC within 1 % of the simulator's
+    assert abs(package.rms_sampled_rad - package.rms_continuous_rad) < 0.01 * (
+        package.rms_continuous_rad)
+
+
+@needs_cc
+def test_variant_torque_law_q_filter_observer_b_saturation(spec, tmp_path):
+    var = _variant(spec)
+    res = cg.write_package(var, tmp_path / "pkg", iterations=2)
+    header = (res.out_dir / "rcopt_controller.h").read_text()
+    assert "#define RCOPT_ILC_Q_FILTER 1" in header and "#define RCOPT_ILC_DELTA 5" in header
+    exe = cg.build_example(res.out_dir, tmp_path / "build")
+    rms_c = cg.run_example(exe, 3)
+    rms_py = [t.rms_rad for t in res.loop.run_trials(res.v, 3)]
+    np.testing.assert_allclose(rms_c, rms_py, rtol=1e-9)
+    assert rms_c[0] == pytest.approx(res.rms_sampled_rad, rel=1e-9)
+    tau = res.loop.run_trial(res.loop.law.learning_input(res.v)).tau
+    assert np.max(np.abs(tau[:, 0])) == pytest.approx(250.0)  # saturation is active
+    rms_cont = cg.run_example(exe, continuous=True)[0]
+    assert rms_cont == pytest.approx(res.rms_continuous_rad, rel=1e-9)
+
+
+def test_observer_gain_beyond_the_step_limit_is_refused(spec):
+    fast = dataclasses.replace(spec, observer=dataclasses.replace(spec.observer,
+                                                                  gain=(1500.0, 40.0)))
+    with pytest.raises(InputError, match=r"K h|eigenvalue times h of 1\.5"):
+        cg.controller_functions(fast)
+    assert cg.controller_functions(fast, observer_step="rk4")["step"].name() == "rcopt_ctl_step"
+
+
+# --------------------------------------------------------------------------------------------
+# Builds and benchmark
+# --------------------------------------------------------------------------------------------
+
+
+def _no_warnings(proc):
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text[-2000:]
+    assert "warning" not in text.lower(), text[-2000:]
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make not found")
+@needs_cc
+def test_make_builds_without_warnings(package, tmp_path):
+    work = tmp_path / "pkg"
+    shutil.copytree(package.out_dir, work)
+    _no_warnings(subprocess.run(["make"], cwd=work, capture_output=True, text=True))
+    rms = cg.run_example(work / "rcopt_example", 1)[0]
+    assert rms == pytest.approx(package.rms_sampled_rad, rel=1e-9)
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not found")
+@needs_cc
+def test_cmake_builds_without_warnings(package, tmp_path):
+    build = tmp_path / "build"
+    _no_warnings(subprocess.run(["cmake", "-S", str(package.out_dir), "-B", str(build)],
+                                capture_output=True, text=True))
+    _no_warnings(subprocess.run(["cmake", "--build", str(build)], capture_output=True, text=True))
+    rms = cg.run_example(build / "rcopt_example", 1)[0]
+    assert rms == pytest.approx(package.rms_sampled_rad, rel=1e-9)
+
+
+def test_controller_step_within_one_microsecond(example):
+    out = subprocess.run([str(example), "--bench", "50"], capture_output=True, text=True,
+                         check=True).stdout
+    ns = float(re.search(r"controller step: (\S+) ns per step", out).group(1))
+    assert 0 < ns <= 1000.0, out
+
+
+# --------------------------------------------------------------------------------------------
+# Output folder and command line
+# --------------------------------------------------------------------------------------------
+
+
+def test_write_package_never_clobbers_and_is_atomic(spec, tmp_path, monkeypatch):
+    out = tmp_path / "pkg"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    with pytest.raises(OutputExistsError, match="--force"):
+        cg.write_package(spec, out, iterations=1)
+    assert (out / "keep.txt").read_text() == "mine"
+
+    def broken(*args, **kwargs):
+        raise InputError("boom")
+
+    monkeypatch.setattr(cg, "_package_files", broken)
+    with pytest.raises(InputError, match="boom"):
+        cg.write_package(spec, out, iterations=1, force=True)
+    assert (out / "keep.txt").read_text() == "mine"  # untouched by the failed run
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pkg"]  # no temporary left
+
+
+@needs_cc
+def test_cli_codegen(tmp_path, capsys):
+    out = tmp_path / "pkg"
+    argv = ["codegen", "--task", str(PAINTING), "--out", str(out), "--iterations", "1"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "C example" in printed and (out / "main.c").is_file()
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--force" in err
+    (out / "stale.txt").write_text("old")
+    assert main([*argv, "--force"]) == 0
+    assert not (out / "stale.txt").exists() and (out / "main.c").is_file()
+
+
+def test_cli_without_compiler_says_so_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no gcc, no cc
+    with pytest.raises(CompilerNotFoundError):
+        cg.require_compiler()
+    out = tmp_path / "pkg"
+    assert main(["codegen", "--task", str(PAINTING), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no C compiler" in err[0]
+    assert not out.exists()
+
+
+def test_doctests():
+    import doctest
+
+    result = doctest.testmod(cg, optionflags=doctest.ELLIPSIS)
+    assert result.failed == 0 and result.attempted > 0
+
