@@ -450,7 +450,9 @@ class SampledDataLoop:
         self.z0 = np.asarray(self.functions["observer_init"](self.q_r[0], self.dq_r[0]),
                              dtype=float).ravel()
         model = closed_form_arm(arm_from_parameters(spec.robot.parameters()))
-        self.M_ref = np.stack([np.asarray(model.M(qk), dtype=float) for qk in self.q_r])
+        # casadi stacks the N + 1 matrices side by side: block k is M_n(q_r(t_k)).
+        M_all = np.asarray(model.M.map(N + 1)(self.q_r.T), dtype=float)
+        self.M_ref = M_all.reshape(n, N + 1, n).transpose(1, 0, 2).copy()
         self.law = AnticipatoryILC(
             form=spec.ilc.form,
             kp=spec.ilc.kp,
