@@ -831,7 +831,7 @@ extern "C" {
 #define RCOPT_ILC_DELTA $delta
 /* 1 if the zero-phase Q-filter is applied in rcopt_ilc_update. */
 #define RCOPT_ILC_Q_FILTER $q_filter
-/* The compiled-in u_l is that of trial RCOPT_TRIAL of the ILC run (rcopt simulate). */
+/* The compiled-in u_l is that of trial RCOPT_TRIAL of the ILC run (see README.md). */
 #define RCOPT_TRIAL $trial
 
 /* Sizes (in doubles, never 0 so that they can size arrays) of the caller's memory. */

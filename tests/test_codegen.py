@@ -38,10 +38,17 @@ def spec():
 
 
 @pytest.fixture(scope="module")
-def package(spec, tmp_path_factory):
+def reference(spec):
+    from rcopt.trajectory import reference_for
+
+    return reference_for(spec)
+
+
+@pytest.fixture(scope="module")
+def package(spec, reference, tmp_path_factory):
     """The painting package with the u_l of trial 3, written once for the module."""
     out = tmp_path_factory.mktemp("codegen") / "painting"
-    return cg.write_package(spec, out, iterations=ITERATIONS)
+    return cg.write_package(spec, out, iterations=ITERATIONS, reference=reference)
 
 
 @pytest.fixture(scope="module")
@@ -176,9 +183,9 @@ def test_sampled_data_is_close_to_continuous_and_euler_beats_rk4(spec, package):
 
 
 @needs_cc
-def test_variant_torque_law_q_filter_observer_b_saturation(spec, tmp_path):
+def test_variant_torque_law_q_filter_observer_b_saturation(spec, reference, tmp_path):
     var = _variant(spec)
-    res = cg.write_package(var, tmp_path / "pkg", iterations=2)
+    res = cg.write_package(var, tmp_path / "pkg", iterations=2, reference=reference)
     header = (res.out_dir / "rcopt_controller.h").read_text()
     assert "#define RCOPT_ILC_Q_FILTER 1" in header and "#define RCOPT_ILC_DELTA 5" in header
     exe = cg.build_example(res.out_dir, tmp_path / "build")
@@ -244,7 +251,7 @@ def test_controller_step_within_one_microsecond(example):
 # --------------------------------------------------------------------------------------------
 
 
-def test_write_package_never_clobbers_and_is_atomic(spec, tmp_path, monkeypatch):
+def test_write_package_never_clobbers_and_is_atomic(spec, reference, tmp_path, monkeypatch):
     out = tmp_path / "pkg"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
@@ -257,7 +264,7 @@ def test_write_package_never_clobbers_and_is_atomic(spec, tmp_path, monkeypatch)
 
     monkeypatch.setattr(cg, "_package_files", broken)
     with pytest.raises(InputError, match="boom"):
-        cg.write_package(spec, out, iterations=1, force=True)
+        cg.write_package(spec, out, iterations=1, force=True, reference=reference)
     assert (out / "keep.txt").read_text() == "mine"  # untouched by the failed run
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pkg"]  # no temporary left
 
