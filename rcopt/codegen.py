@@ -1176,9 +1176,11 @@ int rcopt_sim_step(int k, const double *x, double *x_next)
 
 _MAIN = Template(r"""/* main.c: example of the controller of task "$task" (rcopt $version).
  *
- *   ./rcopt_example [TRIALS]      run TRIALS trials (default 1) against the generated plant,
- *                                 learning between them with rcopt_ilc_update; prints the RMS
- *                                 error sqrt(mean_k |q_r(t_k) - q(t_k)|^2) of each trial.
+ *   ./rcopt_example               one trial of the controller against the generated plant and
+ *                                 the continuous-time check below: two RMS errors
+ *                                 sqrt(mean_k |q_r(t_k) - q(t_k)|^2).
+ *   ./rcopt_example TRIALS        TRIALS trials, learning between them with rcopt_ilc_update;
+ *                                 prints the RMS error of each trial.
  *   ./rcopt_example --continuous  one trial of rcopt.simulation's continuous-time loop (its
  *                                 RK4 step, generated), with the u_l of trial RCOPT_TRIAL of
  *                                 `rcopt simulate`: prints the RMS error that it prints.
@@ -1320,7 +1322,7 @@ int main(int argc, char **argv)
 {
     rcopt_tables tab;
     double rms, q_final[RCOPT_N_JOINTS];
-    int trials = 1, i, j, rc;
+    int trials = 1, i, j, rc, check = argc < 2;
     rcopt_tables_init(&tab);
     if (argc > 1 && strcmp(argv[1], "--bench") == 0) {
         return bench(&tab, argc > 2 ? atoi(argv[2]) : 200);
@@ -1365,6 +1367,15 @@ int main(int argc, char **argv)
                 return 1;
             }
         }
+    }
+    if (check) {
+        rc = run_continuous(&rms);
+        if (rc) {
+            fprintf(stderr, "continuous-time trial failed: error %d\n", rc);
+            return 1;
+        }
+        printf("continuous-time trial %d (rcopt simulate): RMS error %.17g rad\n", RCOPT_TRIAL,
+               rms);
     }
     return 0;
 }
@@ -1454,8 +1465,9 @@ and the anticipatory learning law (ERRATA 3; $learning) for learning on the targ
 Build and run:
 
 ```
-make && ./rcopt_example          # one trial: prints its RMS error
+make && ./rcopt_example          # one trial, and the continuous-time check: two RMS errors
 ./rcopt_example 5                # five trials, learning in between with rcopt_ilc_update
+./rcopt_example --continuous     # rcopt.simulation's loop: the RMS `rcopt simulate` prints
 ./rcopt_example --bench          # ns per controller step
 cmake -S . -B build && cmake --build build && ./build/rcopt_example
 ```
@@ -1679,12 +1691,14 @@ def run_example(executable: str | Path, trials: int = 1, *, continuous: bool = F
     """
     argv = [str(executable), "--continuous" if continuous else str(int(trials))]
     proc = subprocess.run(argv, capture_output=True, text=True, check=False)
+    pattern = r"^continuous-time trial .*RMS error (\S+) rad" if continuous else (
+        r"^trial \d+ .*RMS error (\S+) rad")
     if proc.returncode != 0:
         raise InputError(
             f"{executable} exited with {proc.returncode}: {proc.stderr.strip()[:300]}; "
             "expected 0."
         )
-    return [float(m) for m in re.findall(r"RMS error (\S+) rad", proc.stdout)]
+    return [float(m) for m in re.findall(pattern, proc.stdout, re.M)]
 
 
 def check_example(result: CodegenResult) -> tuple[float, float]:

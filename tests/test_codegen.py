@@ -199,6 +199,29 @@ def test_variant_torque_law_q_filter_observer_b_saturation(spec, reference, tmp_
     assert rms_cont == pytest.approx(res.rms_continuous_rad, rel=1e-9)
 
 
+@needs_cc
+def test_variant_without_observer_torque_law_without_filter(spec, reference, tmp_path):
+    var = dataclasses.replace(
+        spec,
+        ilc=dataclasses.replace(spec.ilc, form="torque", kp=(300.0, 100.0), kd=(30.0, 10.0)),
+        observer=dataclasses.replace(spec.observer, enabled=False),
+    )
+    res = cg.write_package(var, tmp_path / "pkg", iterations=2, reference=reference)
+    assert "#define RCOPT_N_OBSERVER_STATES 0" in (res.out_dir / "rcopt_controller.h").read_text()
+    assert "rcopt_ilc_scale" not in (res.out_dir / "rcopt_controller_casadi.c").read_text()
+    exe = cg.build_example(res.out_dir, tmp_path / "build")
+    np.testing.assert_allclose(cg.run_example(exe, 2),
+                               [t.rms_rad for t in res.loop.run_trials(res.v, 2)], rtol=1e-9)
+    assert cg.run_example(exe, continuous=True)[0] == pytest.approx(res.rms_continuous_rad,
+                                                                    rel=1e-9)
+
+
+def test_default_run_prints_both_trials(package, example):
+    out = subprocess.run([str(example)], capture_output=True, text=True, check=True).stdout
+    rms = [float(x) for x in re.findall(r"RMS error (\S+) rad", out)]
+    assert rms == pytest.approx([package.rms_sampled_rad, package.rms_continuous_rad], rel=1e-9)
+
+
 def test_observer_gain_beyond_the_step_limit_is_refused(spec):
     fast = dataclasses.replace(spec, observer=dataclasses.replace(spec.observer,
                                                                   gain=(1500.0, 40.0)))
