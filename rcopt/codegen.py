@@ -62,10 +62,13 @@ the oracle the C example is compared with.
 
 Differences to the simulator: :func:`rcopt.simulation.simulate` evaluates the feedback and the
 observer at the RK4 stage times (a continuous-time controller); the deployed controller is
-sampled. Both run the same plant, reference, disturbance, initial state and u_l table, so their
-RMS errors differ only by the effect of sampling (a few per mille on painting, see
-docs/codegen.md); :attr:`CodegenResult.rms_continuous_rad` and
-:attr:`CodegenResult.rms_sampled_rad` report both.
+sampled. With the same plant, reference, disturbance and initial state, and each loop learning
+in its own loop, their RMS errors on painting differ by 1.4 % in trial 1, by less than 1 % in
+trials 2 to 20, and by 21 % in trial 80, where both are near 6e-7 rad
+(:attr:`CodegenResult.rms_continuous_rad`, :attr:`CodegenResult.rms_sampled_rad`,
+docs/codegen.md). To compare with ``rcopt simulate`` exactly, the package also carries
+rcopt.simulation's own RK4 step as generated C: ``rcopt_example --continuous`` prints the RMS
+error ``rcopt simulate`` prints for the same trial.
 """
 
 from __future__ import annotations
