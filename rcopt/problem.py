@@ -217,18 +217,27 @@ class PlantSpec:
     )
     seed: int = _f("int0+", "-", "Seed of the noise generator.", 0)
 
+    def resolved(self, robot: RobotSpec) -> dict[str, tuple[float, ...]]:
+        """The true masses, lengths, com and inertias, falling back on ``robot``."""
+        lengths = robot.lengths if self.lengths is None else self.lengths
+        if self.com is not None:
+            com = self.com
+        elif robot.com is not None and self.lengths is None:
+            com = robot.com
+        else:
+            com = lengths  # point masses at the (true) link ends
+        return {
+            "masses": robot.masses if self.masses is None else self.masses,
+            "lengths": lengths,
+            "com": com,
+            "inertias": robot.inertias if self.inertias is None else self.inertias,
+        }
+
     def parameters(self, robot: RobotSpec) -> ArmParameters:
         """The true :class:`rcopt.dynamics.ArmParameters`, falling back on ``robot``."""
-        lengths = robot.lengths if self.lengths is None else self.lengths
-        com = (
-            self.com if self.com is not None else (robot.com if robot.com is not None else lengths)
-        )
         friction = self.friction if self.friction is not None else robot.friction
         return ArmParameters(
-            masses=robot.masses if self.masses is None else self.masses,
-            lengths=lengths,
-            com=com,
-            inertias=robot.inertias if self.inertias is None else self.inertias,
+            **self.resolved(robot),
             gravity=robot.gravity,
             friction=None if friction is None else friction.joints(),
         )
@@ -367,7 +376,8 @@ class ObserverSpec:
         "joint+",
         "1/s (A), kg m^2/s (B)",
         "Form A: the diagonal of K. Form B: the diagonal of Y = X^-1 in ERRATA's notation "
-        "(L = Y M^-1, p = Y qd).",
+        "(L = Y M^-1, p = Y qd). Required when the observer is enabled; zeros when it is off.",
+        None,
     )
 
 
@@ -675,8 +685,10 @@ def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
                         f"breakaway torque >= coulomb_torque for every joint (joint {j + 1}: "
                         f"{brk} < {c})",
                     )
+    true = spec.plant.resolved(spec.robot)
     for label, masses, com, inertias in (
         ("robot", spec.robot.masses, spec.robot.com or spec.robot.lengths, spec.robot.inertias),
+        ("plant", true["masses"], true["com"], true["inertias"]),
     ):
         for j in range(len(masses)):
             if masses[j] * com[j] ** 2 + inertias[j] <= 0:
@@ -727,6 +739,20 @@ def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
                 f"{m - 1} durations (one per move between the {m} waypoints)",
             )
     h = spec.simulation.sample_time_s
+    steps = spec.duration_s / h
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        raise ctx.fail(
+            "[simulation].sample_time_s",
+            h,
+            f"a step that divides the trial's duration {spec.duration_s:g} s into whole steps",
+        )
+    shift = spec.ilc.Delta_s / h
+    if abs(shift - round(shift)) > 1e-9 * max(1.0, shift):
+        raise ctx.fail(
+            "[ilc].Delta_s",
+            spec.ilc.Delta_s,
+            f"a whole number of samples of [simulation].sample_time_s = {h:g} s",
+        )
     if spec.duration_s < 10 * h:
         raise ctx.fail(
             "[simulation].sample_time_s",
@@ -831,6 +857,14 @@ def load_problem(path: str | Path) -> ProblemSpec:
             raise ctx.missing_section(name, meta["cls"])
         else:
             values[name] = None
+    obs = values["observer"]
+    if obs.gain is None:
+        if obs.enabled:
+            raise ProblemFileError(
+                f"{source}: [observer].gain is missing; expected the observer gain per joint "
+                "(1/s for form A, kg m^2/s for form B), or enabled = false."
+            )
+        values["observer"] = dataclasses.replace(obs, gain=tuple([0.0] * ctx.n))
     spec = ProblemSpec(**values)
     _check_consistency(ctx, spec)
     return spec

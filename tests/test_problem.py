@@ -112,6 +112,20 @@ def test_resolve_task_by_name_and_path():
         ("[simulation]", "[simulations]", ["[simulations]", "no such section"]),
         # cross-key check: part indices
         ("parts = [2, 10]", "parts = [2, 12]", ["[path].parts", "[2, 12]"]),
+        # the time shift is not a whole number of samples
+        ("Delta_s = 0.001", "Delta_s = 0.0015", ["[ilc].Delta_s", "0.0015", "whole number"]),
+        # the step does not divide the trial
+        (
+            "sample_time_s = 0.001",
+            "sample_time_s = 0.0007",
+            ["[simulation].sample_time_s", "whole"],
+        ),
+        # a plant link without inertia about its joint
+        (
+            "[plant]\nmasses = [5.0, 3.3]",
+            "[plant]\nmasses = [5.0, 3.3]\ncom = [0.0, 1.0]\ninertias = [0.0, 5.0]",
+            ["[plant].com", "link 1"],
+        ),
         # breakaway below Coulomb
         (
             "breakaway_torque = [30e-3, 10e-4]",
@@ -155,6 +169,13 @@ def test_missing_file_and_debug_traceback(tmp_path, capsys):
     assert code == 2 and "no such file" in err
     with pytest.raises(ProblemFileError):
         cli.main(["--debug", "check", "--task", str(missing)])
+
+
+def test_observer_off_needs_no_gain_but_on_does(tmp_path):
+    off = load_problem(_variant(tmp_path, 'form = "A"\ngain = [40.0, 40.0]', "enabled = false"))
+    assert off.observer.gain == (0.0, 0.0) and not off.observer.enabled
+    with pytest.raises(ProblemFileError, match=r"\[observer\]\.gain is missing"):
+        load_problem(_variant(tmp_path, "gain = [40.0, 40.0]", ""))
 
 
 def test_scalar_broadcasts_to_all_joints(tmp_path):
