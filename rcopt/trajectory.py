@@ -443,20 +443,28 @@ class _DesignModel:
         )
 
         # 2. One segment: (c, tau_a, tau_b, sigma) -> contributions.
+        # The path error uses the midpoint rule on ns points per segment; the limits are
+        # checked on ns points that include both knots (a cubic's acceleration peaks there).
         ns = self.samples_per_segment
         sfrac = (np.arange(ns) + 0.5) / ns
+        slim = np.linspace(0.0, 1.0, ns)
         j = np.arange(K + 1)
-        S0 = sfrac[:, None] ** j[None, :]
-        S1 = np.where(j >= 1, j * sfrac[:, None] ** np.maximum(j - 1, 0), 0.0)
-        S2 = np.where(j >= 2, j * (j - 1) * sfrac[:, None] ** np.maximum(j - 2, 0), 0.0)
+
+        def power_rows(x: np.ndarray, order: int) -> np.ndarray:
+            fall = np.ones_like(j, dtype=float)
+            for r in range(order):
+                fall = fall * (j - r)
+            return np.where(j >= order, fall * x[:, None] ** np.maximum(j - order, 0), 0.0)
+
         c = ca.SX.sym("c", K + 1, n)
         ta = ca.SX.sym("tau_a")
         tb = ca.SX.sym("tau_b")
         sg = ca.SX.sym("sigma")
         h = sg * (tb - ta)
-        q = ca.mtimes(ca.DM(S0), c)  # (ns, n)
-        dq = ca.mtimes(ca.DM(S1), c) / h
-        ddq = ca.mtimes(ca.DM(S2), c) / h**2
+        q = ca.mtimes(ca.DM(power_rows(sfrac, 0)), c)  # (ns, n), path-error points
+        ql = ca.mtimes(ca.DM(power_rows(slim, 0)), c)  # (ns, n), limit points
+        dq = ca.mtimes(ca.DM(power_rows(slim, 1)), c) / h
+        ddq = ca.mtimes(ca.DM(power_rows(slim, 2)), c) / h**2
         t_nom = ta + ca.DM(sfrac) * (tb - ta)
         px, py = _timed_path_expr(path, t_nom)
         path_err = 0
@@ -472,7 +480,7 @@ class _DesignModel:
             )
             # Mean over the part: int e^2 dt / T_p on the nominal time axis.
             path_err = path_err + wk * e2 * (tb - ta) / ns
-            torques.append(arm.inverse_dynamics(q[k, :].T, dq[k, :].T, ddq[k, :].T))
+            torques.append(arm.inverse_dynamics(ql[k, :].T, dq[k, :].T, ddq[k, :].T))
         # Exact integrated squared jerk: on a segment, d^3q/dt^3 = h^-3 d^3p/ds^3, so
         # int jerk^2 dt = h^-5 int_0^1 (d^3p/ds^3)^2 ds, a quadratic form in the coefficients.
         jerk = ca.SX(0)
@@ -740,6 +748,10 @@ def _solve_design(
         tau[movable] = xopt[off : off + movable.size]
         off += movable.size
     sigma = float(xopt[off]) if free_T else 1.0
+    if free_T:
+        # The trial must be a whole number of controller samples long.
+        h = spec.simulation.sample_time_s
+        sigma = round(sigma * spec.duration_s / h) * h / spec.duration_s
     stats = SolverStats(
         success=success,
         status=status,

@@ -141,10 +141,15 @@ def test_design_meets_waypoints_and_limits(tmp_path, method):
     assert d.solver is not None and d.solver.success, d.solver
     assert d.objective is not None
     assert d.objective.max_waypoint_error_m < 1e-8
-    # Limits on a dense grid (the NLP enforces them on its sample points).
-    t = np.linspace(0, d.duration_s, 3001)
+    # Limits on a dense grid (the NLP enforces them on its sample points, knots included).
+    t = np.linspace(0, d.duration_s, 6001)
     lim = spec.design.limits
-    assert np.abs(d.trajectory(t, 1)).max(axis=0).tolist() <= [1.05 * v for v in lim.velocity_rad_s]
+    q, dq, ddq = (d.trajectory(t, nu) for nu in range(3))
+    assert np.all(np.abs(dq) <= 1.02 * np.asarray(lim.velocity_rad_s))
+    assert np.all(np.abs(ddq) <= 1.02 * np.asarray(lim.acceleration_rad_s2))
+    nominal = dynamics.arm_from_parameters(spec.robot.parameters())
+    tau = np.asarray(nominal.inverse_dynamics.map(t.size)(q.T, dq.T, ddq.T)).T
+    assert np.all(np.abs(tau) <= 1.02 * np.asarray(lim.torque_Nm))
     # Rest at start and end.
     np.testing.assert_allclose(d.trajectory([0.0, d.duration_s], 1), 0.0, atol=1e-9)
     if method in ("improved", "quintic"):
@@ -168,7 +173,7 @@ def test_design_path_error_matches_dense_evaluation(tmp_path):
         sel = (t >= bounds[p]) & (t < bounds[p + 1])
         dense += spec.trajectory.importance[p] * e2[sel].mean()
     assert d.objective is not None
-    assert d.objective.path_error == pytest.approx(dense, rel=0.05)
+    assert d.objective.path_error == pytest.approx(dense, rel=5e-3)
 
 
 def test_optimized_placement_beats_uniform_and_nonuniform(tmp_path):
