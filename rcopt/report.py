@@ -595,11 +595,12 @@ def _plot_task_space(result: ReportInput) -> bytes:
             others = np.r_[0:a0, b0 + 1 : len(wp)]
             a.plot(wp[others, 0], wp[others, 1], "x", color="#444444", ms=6,
                    label="other waypoints", zorder=6)
+        # a square window around the process waypoints, a little larger than they are
         proc = wp[a0 : b0 + 1]
-        span = np.ptp(proc, axis=0).max()
-        pad = 0.12 * span + 0.02
-        zoom.set_xlim(proc[:, 0].min() - pad, proc[:, 0].max() + pad)
-        zoom.set_ylim(proc[:, 1].min() - pad, proc[:, 1].max() + pad)
+        centre = 0.5 * (proc.min(axis=0) + proc.max(axis=0))
+        half = 0.5 * np.ptp(proc, axis=0).max() * 1.15 + 0.02
+        zoom.set_xlim(centre[0] - half, centre[0] + half)
+        zoom.set_ylim(centre[1] - half, centre[1] + half)
     ax.set_title(f"the arm along the path ({best} reference)", fontsize=10)
     zoom.set_title("process part, tool-tip paths", fontsize=10)
     ax.set_aspect("equal", adjustable="datalim")
