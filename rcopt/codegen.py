@@ -93,7 +93,7 @@ from rcopt.errors import CompilerNotFoundError, InputError, OutputExistsError
 from rcopt.ilc import AnticipatoryILC, delta_samples, q_filter_pole
 from rcopt.observer import disturbance_observer
 from rcopt.problem import ProblemSpec
-from rcopt.simulation import closed_form_arm, find_compiler, sample_reference, simulate
+from rcopt.simulation import find_compiler, sample_reference, simulate
 
 __all__ = [
     "CODEGEN_CFLAGS",
@@ -189,7 +189,7 @@ def controller_functions(
     """
     n = spec.n_joints
     h = spec.simulation.sample_time_s
-    model = closed_form_arm(arm_from_parameters(spec.robot.parameters()))
+    model = arm_from_parameters(spec.robot.parameters())
     form = spec.observer.form if spec.observer.enabled else "none"
     obs = disturbance_observer(model, form)
     gain = ca.DM(np.asarray(spec.observer.gain, dtype=float))
@@ -281,7 +281,7 @@ def plant_function(spec: ProblemSpec) -> ca.Function:
     """
     n = spec.n_joints
     h = spec.simulation.sample_time_s
-    plant = closed_form_arm(arm_from_parameters(spec.plant.parameters(spec.robot)))
+    plant = arm_from_parameters(spec.plant.parameters(spec.robot))
     t = ca.SX.sym("t")
     x = ca.SX.sym("x", 2 * n)
     tau = ca.SX.sym("tau", n)
@@ -452,7 +452,7 @@ class SampledDataLoop:
         self.x0 = np.concatenate([self.q_r[0], self.dq_r[0]])
         self.z0 = np.asarray(self.functions["observer_init"](self.q_r[0], self.dq_r[0]),
                              dtype=float).ravel()
-        model = closed_form_arm(arm_from_parameters(spec.robot.parameters()))
+        model = arm_from_parameters(spec.robot.parameters())
         # casadi stacks the N + 1 matrices side by side: block k is M_n(q_r(t_k)).
         M_all = np.asarray(model.M.map(N + 1)(self.q_r.T), dtype=float)
         self.M_ref = M_all.reshape(n, N + 1, n).transpose(1, 0, 2).copy()

@@ -214,7 +214,7 @@ def _christoffel(M: ca.SX, q: ca.SX, dq: ca.SX) -> ca.SX:
             s = 0
             for i in range(n):
                 s += 0.5 * (dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * dq[i]
-            C[k, j] = ca.simplify(s)
+            C[k, j] = s
     return C
 
 
@@ -317,7 +317,7 @@ def _build(p: ArmParameters) -> PlanarArm:
             for k in range(i + 1):
                 v2 += r[j] * r[k] * omega[j] * omega[k] * cos_rel(max(j, k), min(j, k))
         T += 0.5 * p.masses[i] * v2 + 0.5 * p.inertias[i] * omega[i] ** 2
-    M = ca.simplify(ca.hessian(T, dq)[0])
+    M = ca.hessian(T, dq)[0]
     C = _christoffel(M, q, dq)
     Mdot = ca.jtimes(M.reshape((n * n, 1)), q, dq).reshape((n, n))
 

@@ -38,7 +38,6 @@ Table 3 and the full moving-base dynamics of ERRATA 1c that Eq. (6) truncates.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -71,7 +70,6 @@ __all__ = [
     "SimulationResult",
     "simulate",
     "sample_reference",
-    "closed_form_arm",
     "cache_dir",
     "find_compiler",
     "write_outputs",
@@ -175,105 +173,6 @@ def _compile(function: ca.Function, cflags: tuple[str, ...]) -> tuple[ca.Functio
 # --------------------------------------------------------------------------------------------
 # The rollout
 # --------------------------------------------------------------------------------------------
-
-
-def closed_form_arm(arm: PlanarArm) -> PlanarArm:
-    """The same arm with M, C, Mdot and Minv rebuilt from the closed-form planar mass matrix.
-
-    For a planar serial chain, with link rates :math:`\\omega_a = \\sum_{j \\le a} \\dot q_j` and
-    :math:`v_{c,i} = \\sum_{a \\le i} r^{(i)}_a \\omega_a u_a^\\perp` (:math:`r^{(i)}_a = l_a` for
-    a < i, :math:`l_{c,i}` for a = i), the kinetic energy gives
-
-    .. math::
-
-        M_{jk}(q) = \\sum_{i \\ge \\max(j,k)} \\Big( I_i + m_i \\sum_{a=j}^{i}\\sum_{b=k}^{i}
-        r^{(i)}_a r^{(i)}_b \\cos(\\phi_a - \\phi_b) \\Big),
-        \\qquad \\phi_a - \\phi_b = \\sum_{b < m \\le a} q_m,
-
-    which depends on the relative angles only (ERRATA 1b' for n = 2). The Lagrange expressions
-    of :mod:`rcopt.dynamics` are the same functions but keep terms such as
-    :math:`\\cos^2 q_0 + \\sin^2 q_0` that cancel only algebraically, which CasADi cannot see;
-    rebuilt here, the RK4 step of the 2-link arm needs about half the operations. C is the
-    Christoffel matrix of this M, the inverse and forward dynamics (fixed and moving base) are
-    rebuilt from it and the original g, G_base and f. Values agree with ``arm`` to rounding
-    (tests/test_simulation.py checks 1e-12).
-
-    Parameters
-    ----------
-    arm : PlanarArm
-
-    Returns
-    -------
-    PlanarArm
-        With the same function names and signatures as ``arm``.
-    """
-    p = arm.params
-    n = arm.n_joints
-    q, dq, ddq, tau = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "tau"))
-    base = ca.SX.sym("base", 5)
-
-    def cos_rel(a: int, b: int) -> Any:  # cos(phi_a - phi_b), a >= b
-        return 1.0 if a == b else ca.cos(ca.sum1(q[b + 1 : a + 1]))
-
-    M = ca.SX.zeros(n, n)
-    for j in range(n):
-        for k in range(j, n):
-            entry: Any = 0.0
-            for i in range(k, n):
-                r = [p.lengths[a] if a < i else p.com[i] for a in range(i + 1)]
-                inner: Any = 0.0
-                for a in range(j, i + 1):
-                    for b in range(k, i + 1):
-                        hi, lo = max(a, b), min(a, b)
-                        inner = inner + r[a] * r[b] * cos_rel(hi, lo)
-                entry = entry + p.inertias[i] + p.masses[i] * inner
-            M[j, k] = entry
-            M[k, j] = entry
-    # Christoffel symbols of the first kind:
-    # C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) dq_i
-    dM = [ca.jacobian(M, q[i]).reshape((n, n)) for i in range(n)]
-    C = ca.SX.zeros(n, n)
-    for k in range(n):
-        for j in range(n):
-            c_kj: Any = 0.0
-            for i in range(n):
-                c_kj = c_kj + 0.5 * (dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * dq[i]
-            C[k, j] = c_kj
-    Mdot = ca.jtimes(M.reshape((n * n, 1)), q, dq).reshape((n, n))
-    Minv = ca.inv(M) if n <= 3 else ca.solve(M, ca.SX.eye(n))
-    g = arm.g(q)
-    f = arm.f(dq)
-    C_fun = ca.Function("C", [q, dq], [C], ["q", "dq"], ["C"])
-    e1 = ca.DM.zeros(n, 1)
-    e1[0] = 1
-    th0, dth0, ddth0, ddxb, ddzb = (base[k] for k in range(5))
-    w = dq + e1 * dth0
-    G_b = arm.G_base(q, th0, ca.vertcat(ddxb, p.gravity + ddzb))
-    nonlinear_b = ca.mtimes(C_fun(q, w), w) + G_b + f  # ERRATA 1c
-    rhs = tau - ca.mtimes(C, dq) - g - f
-    return dataclasses.replace(
-        arm,
-        M=ca.Function("M", [q], [M], ["q"], ["M"]),
-        C=C_fun,
-        Mdot=ca.Function("Mdot", [q, dq], [Mdot], ["q", "dq"], ["Mdot"]),
-        Minv=ca.Function("Minv", [q], [Minv], ["q"], ["Minv"]),
-        inverse_dynamics=ca.Function(
-            "inverse_dynamics", [q, dq, ddq], [ca.mtimes(M, ddq) + ca.mtimes(C, dq) + g + f],
-            ["q", "dq", "ddq"], ["tau"],
-        ),
-        forward_dynamics=ca.Function(
-            "forward_dynamics", [q, dq, tau], [ca.mtimes(Minv, rhs)], ["q", "dq", "tau"], ["ddq"]
-        ),
-        inverse_dynamics_base=ca.Function(
-            "inverse_dynamics_base", [q, dq, ddq, base],
-            [ca.mtimes(M, ddq + e1 * ddth0) + nonlinear_b], ["q", "dq", "ddq", "base"], ["tau"],
-        ),
-        forward_dynamics_base=ca.Function(
-            "forward_dynamics_base", [q, dq, tau, base],
-            [ca.mtimes(Minv, tau - nonlinear_b) - e1 * ddth0], ["q", "dq", "tau", "base"],
-            ["ddq"],
-        ),
-    )
 
 
 @dataclass(frozen=True)
@@ -399,12 +298,12 @@ class ClosedLoopRollout:
             None if torque_limit is None
             else check_vector("torque_limit", torque_limit, size=n, positive=True)
         )
-        self.observer = disturbance_observer(closed_form_arm(model), observer_form)
+        self.observer = disturbance_observer(model, observer_form)
         self.layout = _Layout(n=n, n_obs=self.observer.n_states, moving_base=bool(moving_base))
         self.plant = plant
         self.model = model
-        self._plant = closed_form_arm(plant)
-        self._model = closed_form_arm(model)
+        self._plant = plant
+        self._model = model
         self.steps_per_call = int(
             check_scalar("steps_per_call", steps_per_call, integer=True, positive=True)
         )

@@ -18,11 +18,9 @@ import numpy as np
 import pytest
 
 import rcopt.simulation as sim
-from rcopt.dynamics import planar_arm
 from rcopt.errors import DivergenceError, InputError, OutputExistsError
-from rcopt.friction import JointFriction
 from rcopt.problem import load_problem
-from rcopt.simulation import closed_form_arm, simulate, write_outputs
+from rcopt.simulation import simulate, write_outputs
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
@@ -61,29 +59,6 @@ def short_spec(spec, duration_s: float = 0.25, **ilc):
 # ------------------------------------------------------------------------------------------
 # The closed-form planar dynamics used inside the rollout
 # ------------------------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("n", [1, 2, 3])
-def test_closed_form_arm_equals_lagrange_dynamics(n):
-    rng = np.random.default_rng(10 + n)
-    arm = planar_arm(
-        rng.uniform(1, 5, n), rng.uniform(0.5, 1.5, n), rng.uniform(0.1, 1.0, n),
-        rng.uniform(0, 2, n),
-        friction=[JointFriction(coulomb_torque=0.3, viscous_coefficient=0.1)] * n,
-    )
-    fast = closed_form_arm(arm)
-    names = {
-        "M": 1, "C": 2, "Mdot": 2, "Minv": 1, "inverse_dynamics": 3, "forward_dynamics": 3,
-        "inverse_dynamics_base": 4, "forward_dynamics_base": 4,
-    }
-    for _ in range(20):
-        q, dq, ddq = (rng.normal(size=n) for _ in range(3))
-        base = rng.normal(size=5)
-        for name, k in names.items():
-            args = [q, dq, ddq][:k] if "base" not in name else [q, dq, ddq, base]
-            a = np.asarray(getattr(arm, name)(*args))
-            b = np.asarray(getattr(fast, name)(*args))
-            assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(a).max())), name
 
 
 # ------------------------------------------------------------------------------------------
