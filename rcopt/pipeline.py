@@ -376,8 +376,10 @@ def _check_methods(spec: ProblemSpec, methods: Sequence[str] | None, placement: 
 
 def _describe_design(ref: ReferenceDesign) -> str:
     s = ref.solver
+    if ref.method == "rest_to_rest":
+        return "the [joint_path] of the problem file, as given"
     if s is None:
-        return f"{ref.placement} placement, not solved (interpolated)"
+        return f"{ref.placement} placement, interpolated without the design NLP"
     obj = "" if ref.objective is None else f", objective {ref.objective.total:.4g}"
     return f"{s.status}, {s.iterations} iterations, IPOPT {s.wall_s:.2f} s{obj}"
 

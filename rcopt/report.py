@@ -553,8 +553,13 @@ def _tips(arm: PlanarArm, q: np.ndarray) -> np.ndarray:
 
 def _plot_task_space(result: ReportInput) -> bytes:
     arm, spec = result.arm, result.spec
-    fig = _figure(10.0, 5.0)
-    ax, zoom = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1.0]})
+    fig = _figure(10.0 if spec.path is not None else 6.5, 5.0)
+    if spec.path is not None:
+        ax, zoom = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1.0]})
+        panels = (ax, zoom)
+    else:  # a joint-space reference: no desired path, nothing to zoom into
+        ax, zoom = fig.add_subplot(), None
+        panels = (ax,)
     best = result.best_method or next(iter(result.methods))
     t = _time_grid(result, 1500)
     wp = None if spec.path is None else np.asarray(spec.path.waypoints, dtype=float)
@@ -582,12 +587,12 @@ def _plot_task_space(result: ReportInput) -> bytes:
     for k, m in enumerate(result.methods.values()):
         q = np.asarray(m.reference.trajectory(t, 0)).reshape(len(t), -1)
         tip = _tips(arm, q)
-        for a in (ax, zoom):
+        for a in panels:
             a.plot(tip[:, 0], tip[:, 1], _style(m.method), color=_color(m.method, k), lw=1.4,
                    label=f"tip, {m.method}", zorder=5)
-    if wp is not None and parts is not None:
+    if wp is not None and parts is not None and zoom is not None:
         a0, b0 = parts
-        for a in (ax, zoom):
+        for a in panels:
             a.plot(wp[:, 0], wp[:, 1], "--", color="#444444", lw=0.9, label="desired path",
                    zorder=4)
             a.plot(wp[a0 : b0 + 1, 0], wp[a0 : b0 + 1, 1], "o", color="#ff7f0e", ms=6, mfc="none",
@@ -601,18 +606,15 @@ def _plot_task_space(result: ReportInput) -> bytes:
         half = 0.5 * np.ptp(proc, axis=0).max() * 1.15 + 0.02
         zoom.set_xlim(centre[0] - half, centre[0] + half)
         zoom.set_ylim(centre[1] - half, centre[1] + half)
+        zoom.set_title("process part, tool-tip paths", fontsize=10)
+        zoom.set_aspect("equal", adjustable="box")
     ax.set_title(f"the arm along the path ({best} reference)", fontsize=10)
-    zoom.set_title("process part, tool-tip paths", fontsize=10)
     ax.set_aspect("equal", adjustable="datalim")
-    zoom.set_aspect("equal", adjustable="box")
-    for a in (ax, zoom):
+    for a in panels:
         a.set_xlabel("x, m")
         a.grid(True, alpha=0.3)
     ax.set_ylabel("y, m")
-    handles, labels = zoom.get_legend_handles_labels()
-    h0, l0 = ax.get_legend_handles_labels()
-    handles.insert(0, h0[0])
-    labels.insert(0, l0[0])
+    handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 4),
                frameon=False, fontsize=9)
     return _png(fig)
