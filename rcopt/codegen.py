@@ -75,7 +75,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 import tempfile
 from dataclasses import dataclass, field
@@ -86,10 +85,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from rcopt._output import atomic_output_dir, check_output_dir
 from rcopt._validation import check_choice, check_scalar
 from rcopt.controller import compose_torque, computed_torque_function
 from rcopt.dynamics import arm_from_parameters
-from rcopt.errors import CompilerNotFoundError, InputError, OutputExistsError
+from rcopt.errors import CompilerNotFoundError, InputError
 from rcopt.ilc import AnticipatoryILC, delta_samples, q_filter_pole
 from rcopt.observer import disturbance_observer
 from rcopt.problem import ProblemSpec
@@ -729,7 +729,7 @@ def write_package(
         If ``out_dir`` exists, is not an empty folder and ``force`` is False.
     """
     out = Path(out_dir)
-    _check_out(out, force)
+    check_output_dir(out, force=force)
     loop = SampledDataLoop(spec, reference=reference)
     n_trials = spec.ilc.iterations if iterations is None else int(
         check_scalar("iterations", iterations, integer=True, positive=True)
@@ -748,52 +748,15 @@ def write_package(
     v = loop.state_from_u_l(u_l)
     files, memory = _package_files(spec, loop, u_l, v, noise, trial, learn,
                                    np.asarray(sim.last.u_l, dtype=float))
-    parent = out.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    try:
+    with atomic_output_dir(out, force=force) as tmp:
         for name, text in files.items():
             (tmp / name).write_text(text, encoding="utf-8")
-        _replace_dir(tmp, out, force)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     return CodegenResult(
         out_dir=out, files=tuple(sorted(files)), trial=trial,
         rms_continuous_rad=float(sim.rms_rad[-1]), rms_sampled_rad=sampled.rms_rad,
         n_samples=N + 1, memory=memory, loop=loop, v=v, noise=noise, learning=learn,
         u_l_simulation=np.asarray(sim.last.u_l, dtype=float),
     )
-
-
-def _check_out(out: Path, force: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise OutputExistsError(f"--out {out}: exists and is not a folder; expected a folder.")
-    if out.exists() and any(out.iterdir()) and not force:
-        raise OutputExistsError(
-            f"--out {out}: exists and is not empty; expected a new or empty folder. "
-            "Use --force to replace it."
-        )
-
-
-def _replace_dir(tmp: Path, out: Path, force: bool) -> None:
-    """Rename ``tmp`` to ``out``; with ``force`` an existing ``out`` is moved aside first."""
-    _check_out(out, force)
-    old = None
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.resolve().parent))
-        os.rename(out, old / "dir")
-    try:
-        os.rename(tmp, out)
-    except OSError as err:
-        if old is not None:
-            os.rename(old / "dir", out)
-        raise OutputExistsError(
-            f"--out {out}: could not be created ({err.strerror}); expected a new or empty folder."
-        ) from err
-    finally:
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------------------------

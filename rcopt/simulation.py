@@ -55,10 +55,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from rcopt._output import atomic_output_dir, check_output_dir
 from rcopt._validation import check_choice, check_scalar, check_vector
 from rcopt.controller import compose_torque, computed_torque_function
 from rcopt.dynamics import PlanarArm, arm_from_parameters
-from rcopt.errors import CompilerNotFoundError, DivergenceError, InputError, OutputExistsError
+from rcopt.errors import CompilerNotFoundError, DivergenceError, InputError
 from rcopt.ilc import AnticipatoryILC, delta_samples
 from rcopt.observer import OBSERVER_FORMS, disturbance_observer
 from rcopt.problem import ProblemSpec
@@ -1031,21 +1032,6 @@ def simulate(
 # --------------------------------------------------------------------------------------------
 
 
-def check_output_dir(out_dir: str | Path) -> Path:
-    """Raise :class:`OutputExistsError` unless ``out_dir`` is absent or an empty folder.
-
-    Call it before a long run, so that a bad ``--out`` fails at once; :func:`write_outputs`
-    checks again.
-    """
-    out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise OutputExistsError(
-            f"--out {out}: exists and is not an empty folder; expected a new or empty folder "
-            "(rcopt never overwrites results). Choose another folder or remove this one."
-        )
-    return out
-
-
 def write_outputs(result: SimulationResult, out_dir: str | Path) -> Path:
     """Write ``metrics.json`` and the last trial's signals (``last_trial.csv``) atomically.
 
@@ -1069,26 +1055,12 @@ def write_outputs(result: SimulationResult, out_dir: str | Path) -> Path:
     OutputExistsError
         If ``out_dir`` exists and is not an empty folder.
     """
-    out = check_output_dir(out_dir)
-    parent = out.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    try:
+    with atomic_output_dir(out_dir) as tmp:
         (tmp / "metrics.json").write_text(
             json.dumps(result.metrics(), indent=2) + "\n", encoding="utf-8"
         )
         cols, data = result.last.table()
         np.savetxt(tmp / "last_trial.csv", data, delimiter=",", header=",".join(cols),
                    comments="", fmt="%.17g")
-        try:
-            os.rename(tmp, out)  # atomic; replaces only an empty folder
-        except OSError as err:
-            raise OutputExistsError(
-                f"--out {out}: could not be created ({err.strerror}); expected a new or empty "
-                "folder."
-            ) from err
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return out
+    return Path(out_dir)
 

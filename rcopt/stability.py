@@ -54,9 +54,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import shutil
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -67,8 +64,9 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator, eigs
 
+from rcopt._output import atomic_output_dir, check_output_dir
 from rcopt._validation import check_choice, check_scalar, check_vector
-from rcopt.errors import InputError, OutputExistsError
+from rcopt.errors import InputError
 from rcopt.ilc import q_filter_pole
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -2170,15 +2168,7 @@ def check_verification_out(out_dir: str | Path, *, force: bool = False) -> Path:
     -------
     pathlib.Path
     """
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise OutputExistsError(f"--out {out}: exists and is not a folder; expected a folder path.")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise OutputExistsError(
-            f"--out {out}: folder exists and is not empty; expected a new or empty folder "
-            "(use --force to replace it)."
-        )
-    return out
+    return check_output_dir(out_dir, force=force)
 
 
 def write_verification(
@@ -2208,29 +2198,11 @@ def write_verification(
     OutputExistsError
         If ``out_dir`` exists and is not empty and ``force`` is False, or is not a folder.
     """
-    out = check_verification_out(out_dir, force=force)
-    parent = out.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
-    try:
+    with atomic_output_dir(out_dir, force=force) as tmp:
         figure = "ilc_condition.png"
         plot_ilc_condition(report.ilc, tmp / figure)
         (tmp / "stability.md").write_text(render_markdown(report, figure=figure), encoding="utf-8")
         (tmp / "certificate.json").write_text(
             json.dumps(certificate_dict(report), indent=1), encoding="utf-8"
         )
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
-            os.replace(out, old / out.name)
-            try:
-                os.replace(tmp, out)
-            except OSError:
-                os.replace(old / out.name, out)  # put the old output back
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return out
+    return Path(out_dir)

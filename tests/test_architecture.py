@@ -12,6 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
     "errors",
     "_validation",
+    "_output",
     "friction",
     "dynamics",
     "corrections",

@@ -381,7 +381,7 @@ def test_write_outputs_never_destroys_existing_files(small_result, tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     (out / "keep.txt").write_text("old results")
-    with pytest.raises(OutputExistsError, match="not an empty folder"):
+    with pytest.raises(OutputExistsError, match="exists and is not empty"):
         write_outputs(small_result, out)
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
     assert (out / "keep.txt").read_text() == "old results"
@@ -415,7 +415,7 @@ def test_cli_simulate_writes_outputs(tmp_path, capsys):
     # a second run into the same folder is refused and changes nothing
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert main(["simulate", "--task", str(task), "--iterations", "2", "--out", str(out)]) == 2
-    assert "not an empty folder" in capsys.readouterr().err
+    assert "exists and is not empty" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
