@@ -114,6 +114,7 @@ def test_agrees_with_c_loop_over_80_trials(ref_result):
     assert np.allclose(ref_result.rms_rad, rms, rtol=1e-10, atol=0)
 
 
+@pytest.mark.slow
 def test_at_least_50x_faster_than_scipy_baseline(ref_spec):
     """Acceptance (speed), measured in this process: 80 compiled trials against the scipy
     baseline's cost per trial times 80. Its first trials are its cheapest (the held u_l has no
