@@ -36,6 +36,7 @@ from rcopt.errors import InputError
 
 __all__ = [
     "q_filter",
+    "q_filter_with_pole",
     "q_filter_matrix",
     "q_filter_pole",
     "ILC_FORMS",
@@ -87,10 +88,30 @@ def q_filter(u: np.ndarray, cutoff_hz: float, sample_time_s: float) -> np.ndarra
     >>> np.allclose(q_filter(np.ones(50), 20.0, 1e-3), 1.0)
     True
     """
+    return q_filter_with_pole(u, q_filter_pole(cutoff_hz, sample_time_s))
+
+
+def q_filter_with_pole(u: Any, a: float, *, transpose: bool = False) -> np.ndarray:
+    r"""The Q-filter of :func:`q_filter` for a given pole ``a``, or its transpose.
+
+    Parameters
+    ----------
+    u : array_like, shape (N,) or (N, n_joints)
+        Signal (filtered along axis 0).
+    a : float
+        Pole of the first-order low-pass, 0 <= a < 1 (:func:`q_filter_pole`).
+    transpose : bool
+        Apply :math:`Q^T = F^T F \operatorname{diag}(F^T F \mathbf 1)^{-1}` instead of Q (the
+        adjoint, for norm estimates of lifted operators).
+
+    Returns
+    -------
+    numpy.ndarray
+        Same shape as ``u``.
+    """
     # scipy.signal takes about 1.5 s to import; load it only when a filter is applied.
     from scipy.signal import lfilter
 
-    a = q_filter_pole(cutoff_hz, sample_time_s)
     x = np.asarray(u, dtype=float)
     b, den = [1.0 - a], [1.0, -a]
 
@@ -101,7 +122,7 @@ def q_filter(u: np.ndarray, cutoff_hz: float, sample_time_s: float) -> np.ndarra
     scale = ftf(np.ones(x.shape[0]))
     if x.ndim > 1:
         scale = scale.reshape((-1,) + (1,) * (x.ndim - 1))
-    return ftf(x) / scale
+    return ftf(x / scale) if transpose else ftf(x) / scale
 
 
 def q_filter_matrix(n_samples: int, cutoff_hz: float, sample_time_s: float) -> np.ndarray:

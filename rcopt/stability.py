@@ -67,7 +67,7 @@ from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator
 from rcopt._output import atomic_output_dir, check_output_dir
 from rcopt._validation import check_choice, check_scalar, check_vector
 from rcopt.errors import InputError
-from rcopt.ilc import q_filter_pole
+from rcopt.ilc import q_filter_pole, q_filter_with_pole
 
 if TYPE_CHECKING:  # pragma: no cover
     from rcopt.dynamics import PlanarArm
@@ -1090,9 +1090,6 @@ class _Lifted:
         self.nfft = 1 << int(math.ceil(math.log2(2 * n)))
         self.Hf = np.fft.rfft(h_col, self.nfft)
         self.a = a
-        if a is not None:
-            self.b, self.den = [1.0 - a], [1.0, -a]
-            self.scale = self._ftf(np.ones(n))
 
     def _H(self, v: np.ndarray) -> np.ndarray:
         return np.fft.irfft(np.fft.rfft(v, self.nfft) * self.Hf, self.nfft)[: self.n]
@@ -1108,17 +1105,11 @@ class _Lifted:
     def _ST(self, y: np.ndarray) -> np.ndarray:
         return np.bincount(self.idx[self.valid], weights=y[self.valid], minlength=self.n)
 
-    def _ftf(self, v: np.ndarray) -> np.ndarray:
-        from scipy.signal import lfilter  # lazily: importing scipy.signal costs about 1.5 s
-
-        y = lfilter(self.b, self.den, v)
-        return lfilter(self.b, self.den, y[::-1])[::-1]
-
-    def _Q(self, v: np.ndarray) -> np.ndarray:
-        return v if self.a is None else self._ftf(v) / self.scale
+    def _Q(self, v: np.ndarray) -> np.ndarray:  # the simulator's own filter (rcopt.ilc)
+        return v if self.a is None else q_filter_with_pole(v, self.a)
 
     def _QT(self, v: np.ndarray) -> np.ndarray:
-        return v if self.a is None else self._ftf(v / self.scale)
+        return v if self.a is None else q_filter_with_pole(v, self.a, transpose=True)
 
     def matvec(self, v: np.ndarray) -> np.ndarray:
         v = np.asarray(v, dtype=float).ravel()
