@@ -457,3 +457,32 @@ def test_cli_verify_exit_codes(tmp_path, capsys, monkeypatch):
     path.write_text(text)
     assert main(["verify", "--task", str(path)]) == 1
     assert "observer disabled" in capsys.readouterr().out
+
+
+def test_lifted_model_is_the_simulated_closed_loop():
+    """The lifted map W -> E that the ILC analysis uses (ZOH Markov parameters of
+    e'' + Kd e' + Kp e = -w) is what the compiled closed loop does: the simulator, fed a small
+    learning input u_l = M w at rest with an exact model, gives e = -G_e W (two independent
+    codes: rcopt.simulation's RK4 rollout and rcopt.stability's Markov parameters)."""
+    from scipy.linalg import toeplitz
+
+    from rcopt.dynamics import planar_arm
+    from rcopt.simulation import ClosedLoopRollout
+    from rcopt.stability import ilc_markov_parameters
+
+    arm = planar_arm([5.0, 3.0], [1.0, 1.0], inertias=[2.0, 5.0], gravity=0.0)
+    N, h = 200, 1e-3
+    r = ClosedLoopRollout(arm, arm, observer_form="A", n_steps=N, sample_time_s=h, backend="vm")
+    q0 = np.array([0.3, 0.8])
+    stage = np.concatenate([q0, np.zeros(6)])  # q_r, dq_r, ddq_r, tau_d
+    stages = np.tile(np.concatenate([stage, stage, stage]), (N, 1))
+    params = np.array([100.0, 100.0, 20.0, 20.0, 40.0, 40.0])  # Kp, Kd, observer gain
+    x0 = np.concatenate([q0, np.zeros(2), r.observer.initial_state(q0, np.zeros(2), [40, 40])])
+    W = 1e-6 * np.random.default_rng(0).standard_normal((N + 1, 2))
+    held = np.zeros((4, N + 1))
+    held[:2] = (W @ np.asarray(arm.M(q0)).T).T
+    _, sig, _ = r.run(x0, held, stages, params)
+    e = sig[:2].T
+    ge, _ = ilc_markov_parameters(100.0, 20.0, h, N)
+    predicted = -(np.tril(toeplitz(ge)) @ W[:N])
+    assert np.max(np.abs(e[1:] - predicted)) < 1e-5 * np.max(np.abs(predicted))
