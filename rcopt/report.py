@@ -29,9 +29,6 @@ import html
 import io
 import json
 import math
-import os
-import shutil
-import tempfile
 import time
 from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
@@ -40,12 +37,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from rcopt._output import atomic_output_dir, check_output_dir
 from rcopt.dynamics import PlanarArm
 from rcopt.errors import InputError
 from rcopt.problem import ProblemSpec
 from rcopt.simulation import SimulationResult
 from rcopt.splines import TrajectoryMetrics
-from rcopt.stability import StabilityReport, check_verification_out, write_verification
+from rcopt.stability import StabilityReport, write_verification
 from rcopt.trajectory import ReferenceDesign
 
 __all__ = [
@@ -187,7 +185,7 @@ def check_report_out(out_dir: str | Path, *, force: bool = False) -> Path:
     checks again. A folder that does not exist or is empty may be written; a non-empty one only
     with ``force``.
     """
-    return check_verification_out(out_dir, force=force)
+    return check_output_dir(out_dir, force=force)
 
 
 # --------------------------------------------------------------------------------------------
@@ -727,7 +725,11 @@ def _verdict_lines(result: ReportInput, metrics: Mapping[str, Any]) -> list[tupl
     ms = list(result.methods.values())
     n_conv = sum(m.verdict == "converged" for m in ms)
     ratios = [m.ratio for m in ms if math.isfinite(m.ratio) and m.ratio > 0]
-    fall = f"; the RMS error falls by {1 / max(ratios):.3g}x or more" if ratios else ""
+    factor = 1 / max(ratios) if ratios else None
+    fall = "" if factor is None or factor <= 1 else (
+        f"; the RMS error falls by a factor of {factor:,.0f} or more" if factor >= 100
+        else f"; the RMS error falls by a factor of {factor:.3g} or more"
+    )
     lines = [(
         result.converged,
         f"Learning: {n_conv} of {len(ms)} methods converged over {result.iterations} trials{fall}"
@@ -1038,18 +1040,13 @@ def _build(result: ReportInput, tmp: Path) -> None:
     )
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def write_report(result: ReportInput, out_dir: str | Path, *, force: bool = False) -> Path:
     """Write the design report into ``out_dir``, atomically.
 
     Everything is built in a temporary folder beside ``out_dir`` and renamed into place at the
-    end; on any error the temporary folder is removed, so ``out_dir`` is either complete or as
-    it was. An existing non-empty ``out_dir`` is replaced only with ``force=True``.
+    end (:func:`rcopt._output.atomic_output_dir`); on any error the temporary folder is removed,
+    so ``out_dir`` is either complete or as it was. An existing non-empty ``out_dir`` is
+    replaced only with ``force=True``, and the old one is kept until the new one is in place.
 
     Parameters
     ----------
@@ -1070,32 +1067,10 @@ def write_report(result: ReportInput, out_dir: str | Path, *, force: bool = Fals
     OutputExistsError
         If ``out_dir`` exists and is not empty and ``force`` is False, or is not a folder.
     """
-    out = check_report_out(out_dir, force=force)
     if not result.methods:
         raise InputError(
             "result has no methods; expected the DesignResult of rcopt.pipeline.design."
         )
-    parent = out.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
-    try:
+    with atomic_output_dir(out_dir, force=force) as tmp:
         _build(result, tmp)
-        # mkdtemp makes folders private; a report folder is an ordinary one
-        mode = 0o777 & ~_umask()
-        for d in (tmp, *(p for p in tmp.rglob("*") if p.is_dir())):
-            os.chmod(d, mode)
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
-            os.replace(out, old / out.name)
-            try:
-                os.replace(tmp, out)
-            except OSError:
-                os.replace(old / out.name, out)  # put the old folder back
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return out
+    return Path(out_dir)
