@@ -50,6 +50,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from rcopt.errors import InputError
+
 __all__ = [
     "CorrectionFunction",
     "CorrectionFunctions",
@@ -241,7 +243,10 @@ def derive_correction(
     CorrectionFunction
     """
     if len(conditions) != degree + 1:
-        raise ValueError(f"{name}: {len(conditions)} conditions for {degree + 1} unknowns")
+        raise InputError(
+            f"{name}: {len(conditions)} boundary conditions for a degree-{degree} ansatz; "
+            f"expected {degree + 1} (one per unknown coefficient)."
+        )
     c = ca.SX.sym("c", degree + 1)
     s = ca.SX.sym("s")
     params = {p: ca.SX.sym(p) for p in inputs}
@@ -257,11 +262,17 @@ def derive_correction(
     a = ca.jacobian(g, c)
     b = -ca.substitute(g, c, ca.SX.zeros(degree + 1))
     if not a.is_constant():
-        raise ValueError(f"{name}: constraint matrix depends on the inputs")
+        raise InputError(
+            f"{name}: the constraint matrix depends on the inputs; expected conditions linear "
+            "in the ansatz with constant coefficients."
+        )
     a_num = ca.DM(ca.evalf(a))
     rank = np.linalg.matrix_rank(np.asarray(a_num))
     if rank != degree + 1:
-        raise ValueError(f"{name}: constraints have rank {rank}, need {degree + 1}")
+        raise InputError(
+            f"{name}: the boundary conditions have rank {rank}; expected {degree + 1} "
+            "independent conditions (a unique correction)."
+        )
     # The linear solve c(p) = A^-1 b(p); A is a constant matrix (the conditions are taken in
     # normalised time), so LAPACK solves it once, to rounding, and b(p) stays symbolic.
     a_inv = np.linalg.solve(np.asarray(a_num, dtype=float), np.eye(degree + 1))
