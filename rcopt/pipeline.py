@@ -471,9 +471,10 @@ def design(
     --------
     >>> from rcopt.problem import load_problem, problems_dir
     >>> spec = load_problem(problems_dir() / "painting.toml")
-    >>> res = design(spec, methods=["rational"], iterations=2, codegen=False)  # doctest: +SKIP
-    >>> res.methods["rational"].simulation.n_trials  # doctest: +SKIP
-    2
+    >>> res = design(spec, methods=["rational"], iterations=2, codegen=False)
+    >>> m = res.methods["rational"]
+    >>> m.simulation.n_trials, m.rms_falling, res.certified
+    (2, True, True)
     """
     t_total = time.perf_counter()
     started = datetime.now(UTC).isoformat(timespec="seconds")

@@ -169,3 +169,13 @@ def test_codegen_stage_keeps_the_package_in_memory(tmp_path):
     assert cg is not None and cg.status == "generated", cg
     assert cg.method == "rational" and cg.files
     assert all(isinstance(v, bytes) and v for v in cg.files.values())
+
+
+def test_doctests():
+    import doctest
+
+    from rcopt import pipeline, report
+
+    for module in (pipeline, report):
+        out = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+        assert out.failed == 0 and out.attempted > 0, module.__name__
