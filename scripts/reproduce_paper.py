@@ -42,6 +42,7 @@ from rcopt.dynamics import arm_from_parameters
 from rcopt.problem import ProblemSpec, load_problem, problems_dir
 from rcopt.simulation import SimulationResult, TrialSignals, simulate
 from rcopt.splines import TrajectoryMetrics, trajectory_metrics
+from rcopt.stability import IlcAnalysis, ilc_convergence
 from rcopt.trajectory import ReferenceDesign, design_reference, sample_path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -180,6 +181,16 @@ def run_one(
     )
 
 
+def learning_analysis(spec: ProblemSpec) -> IlcAnalysis:
+    """Lifted trial-to-trial convergence of the problem's learning law (ERRATA 3)."""
+    il = spec.ilc
+    return ilc_convergence(
+        spec.controller.Kp, spec.controller.Kd, il.kp, il.kd,
+        sample_time_s=spec.simulation.sample_time_s, duration_s=spec.duration_s,
+        Delta_s=il.Delta_s, q_filter_cutoff_hz=il.q_filter_cutoff_hz, form=il.form,
+    )
+
+
 def run_study(config: Config, *, log: Any = print) -> dict[tuple[str, str, str], Run]:
     """All runs of the study, keyed by (problem, placement, method)."""
     runs: dict[tuple[str, str, str], Run] = {}
@@ -244,7 +255,10 @@ def paper_factor(s: Mapping[tuple[str, str, str], Summary]) -> tuple[float, floa
 
 
 def _factor_text(lo: float, hi: float) -> str:
-    return f"{lo:.1g} to {hi:.1g} times smaller than printed"
+    def sci(x: float) -> str:
+        return f"{x:.2g}".replace("e+0", "e").replace("e+", "e")
+
+    return f"{sci(lo)} to {sci(hi)} times smaller than printed"
 
 
 def comparison_rows(s: Mapping[tuple[str, str, str], Summary]) -> list[list[str]]:
@@ -274,7 +288,9 @@ def comparison_rows(s: Mapping[tuple[str, str, str], Summary]) -> list[list[str]
             "RMS error ratio conventional / improved (all joints, rad)",
             f"{paper_ratio:.2g}",
             _g(cub.rms_rad_last / imp.rms_rad_last, ".2g"),
-            _lower_verdict(imp, cub) + "; the gain is far smaller (note 2)",
+            _lower_verdict(imp, cub) + "; the gain is far smaller, and improved has the "
+            f"higher error in {int(np.sum(imp.rms_rad > cub.rms_rad))} of {cub.n_trials} "
+            "trials (note 2)",
         ])
         rows.append([
             f"(not in paper; {placement})",
@@ -304,16 +320,32 @@ def comparison_rows(s: Mapping[tuple[str, str, str], Summary]) -> list[list[str]
         "agrees" if smoother else "**contradicts the paper**: no jerk jumps, no end "
         "accelerations, but larger jerk (note 4)",
     ])
+    claims = {
+        "1": "smoother, better suppression of disturbance and vibration",
+        "2": "smoothness significantly improved",
+        "3": "no obvious effect",
+    }
+    gaps = {}
     for problem, case, _ in CASES:
         c = s[(problem, "nonuniform", "cubic")]
         i = s[(problem, "nonuniform", "improved")]
-        claim = "no obvious effect" if case == "3" else "smoother, better tracking"
+        gaps[case] = 100 * (1 - i.rms_rad_last / c.rms_rad_last)
+    for problem, case, _ in CASES:
+        c = s[(problem, "nonuniform", "cubic")]
+        i = s[(problem, "nonuniform", "improved")]
+        verdict = _lower_verdict(i, c) + f"; improved {_g(gaps[case], '.2g')} % lower"
+        if case == "3":
+            smallest = gaps["3"] < min(gaps["1"], gaps["2"])
+            verdict += "; the smallest gap of the three cases" if smallest else (
+                "; not the smallest gap of the three cases")
         rows.append([
             f"Fig. {6 + int(case)} (case {case})",
-            f"RMS error after {c.n_trials} trials, rad: conventional / improved",
-            claim,
-            f"{_g(c.rms_rad_last)} / {_g(i.rms_rad_last)}",
-            _lower_verdict(i, c) + " (note 5)",
+            f"RMS error after {c.n_trials} trials, rad, conventional / improved; "
+            "RMS jerk ratio improved / conventional (joint 1 / 2)",
+            claims[case],
+            f"{_g(c.rms_rad_last)} / {_g(i.rms_rad_last)}; "
+            f"{_pct(i.rms_jerk / c.rms_jerk)}",
+            verdict + " (note 5)",
         ])
     fr = {m: s[("simscape_friction", "nonuniform", m)]
           for m in ("cubic", "rational", "improved", "quintic", "cubic-ik")}
@@ -597,6 +629,44 @@ def figure_friction(runs: Mapping[tuple[str, str, str], Run], path: Path) -> Any
     return fig
 
 
+def figure_learning(
+    runs: Mapping[tuple[str, str, str], Run], ilc: IlcAnalysis, path: Path
+) -> Any:
+    """Per-frequency contraction of the learning law and the error spectra it acts on."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.3))
+    f_hz = ilc.omega_rad_s / (2 * np.pi)
+    axes[0].semilogx(f_hz[1:], ilc.condition[0, 1:], color="k", linewidth=1.3)
+    n = runs[("painting", "nonuniform", "cubic")].sim.n_trials
+    axes[0].set_title("error reduction per trial |1 - e^{jw Delta} H| (joint 1)", fontsize=10)
+    axes[0].set_xlabel("frequency (Hz)")
+    axes[0].set_ylabel("factor per trial")
+    axes[0].set_ylim(0, 1.05)
+    axes[0].grid(True, which="both", alpha=0.3)
+    for j in range(2):
+        ax = axes[j + 1]
+        for method in SOLVED_METHODS:
+            run = runs[("painting", "nonuniform", method)]
+            for sig, width, alpha in ((run.sim.first, 0.8, 0.45), (run.sim.last, 1.3, 1.0)):
+                e = sig.e[:, j]
+                amp = np.abs(np.fft.rfft(e)) * 2 / e.size
+                f = np.fft.rfftfreq(e.size, run.sim.sample_time_s)
+                ax.loglog(f[1:], amp[1:], linewidth=width, alpha=alpha,
+                          label=f"{method}, trial {sig.trial}", **STYLE[method])
+        ax.set_xlim(0.1, 500)
+        ax.set_title(f"painting, nonuniform: error spectrum, joint {j + 1}", fontsize=10)
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_ylabel("amplitude (rad)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[1].legend(fontsize=7, ncol=2)
+    fig.suptitle(f"Why {n} trials leave a high-frequency residual: the learning law removes "
+                 "slow error within a few trials and fast error slowly", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return fig
+
+
 def figure_derivatives(runs: Mapping[tuple[str, str, str], Run], path: Path) -> Any:
     """Acceleration and jerk of the painting references (ERRATA 4: the cost of the scheme)."""
     import matplotlib.pyplot as plt
@@ -637,7 +707,7 @@ def figure_derivatives(runs: Mapping[tuple[str, str, str], Run], path: Path) -> 
 
 def render_markdown(
     runs: Mapping[tuple[str, str, str], Run], config: Config, figures: Mapping[str, str],
-    wall_s: float, command: str,
+    wall_s: float, command: str, ilc: IlcAnalysis,
 ) -> str:
     """docs/reproduction.md from the runs."""
     s = {k: summarize_run(r) for k, r in runs.items()}
@@ -703,14 +773,20 @@ def render_markdown(
     ratio_n = cub.rms_rad_last / imp.rms_rad_last
     qui = s[("painting", "nonuniform", "quintic")]
     behind = int(np.sum(imp.rms_rad > cub.rms_rad))
+    f_hz = ilc.omega_rad_s / (2 * np.pi)
+    f_half = float(f_hz[np.argmax(ilc.condition[0] > 0.5)])
     first_gap = 100 * abs(imp.rms_rad_first / cub.rms_rad_first - 1)
     add(
         f"1. **Size of the error.** rcopt's errors after the last trial are "
         f"{_factor_text(*paper_factor(s))} (over Figures 3-6 and both joints). The "
         "disturbances in the problem files repeat exactly from "
         "trial to trial, and the learning law with Delta = one sample is a monotone "
-        "contraction (ERRATA 3: ||I - S H|| = 0.99), so the learning input removes nearly all "
-        "of the repeating error. Even the first trial, before any learning, is at "
+        f"contraction: ||I - S H||_2 = {ilc.joints[0].norm:.4f} < 1 "
+        "(`rcopt.stability.ilc_convergence`, ERRATA 3). It removes slow error within a few "
+        f"trials (factor per trial below 0.5 up to {_g(f_half, '.2g')} Hz), so the learning "
+        "input cancels nearly all of the repeating error, and what is left after the last "
+        "trial is fast error, which shrinks slowly (the learning figure). Even the first "
+        "trial, before any learning, is at "
         f"{_pct(cub.rms_percent_first)} % (feedback plus observer). The paper's residual of "
         "several percent after 80 iterations points to something it does not describe: "
         "non-repeating disturbances, a learning law that does not converge (the printed "
@@ -739,7 +815,7 @@ def render_markdown(
         "reference gets wiggles in acceleration and jerk all along the process part (the "
         "acceleration and jerk figure) and a larger jerk (the smoothness table). A reference "
         "with more high-frequency content is harder to follow, and the learning law removes "
-        "high-frequency error slowly (about 0.98 per trial, ERRATA 3). The quintic C^4 spline "
+        "high-frequency error slowly (note 1). The quintic C^4 spline "
         "of ERRATA 4 (the minimum-jerk interpolant, whose corrections decay by 0.43 per "
         "segment) also has no jerk jumps and no end accelerations, with lower jerk than the "
         f"improved scheme, and ends with {_g(imp.rms_rad_last / qui.rms_rad_last, '.2g')} "
@@ -754,8 +830,14 @@ def render_markdown(
         f"against {_g(cub.rms_rad_last)} rad nonuniform, improved {_g(uni_i.rms_rad_last)} "
         f"against {_g(imp.rms_rad_last)} rad. Both placements have the same number of knots "
         "(the sum of `[trajectory].control_points`); with uniform placement the process part "
-        "gets fewer of them and the approach and retract parts more, so the design NLP meets "
-        "the same process waypoints with a stiffer reference (larger jerk, table below).\n"
+        "gets fewer of them and the approach and retract parts more, so the design NLP has "
+        "fewer knots to meet the same process waypoints with"
+        + (", and the references come out stiffer: RMS jerk "
+           f"{_pct(uni_c.rms_jerk)} against {_pct(cub.rms_jerk)} rad/s^3 (conventional) and "
+           f"{_pct(uni_i.rms_jerk)} against {_pct(imp.rms_jerk)} (improved)"
+           if np.all(uni_c.rms_jerk > cub.rms_jerk) and np.all(uni_i.rms_jerk > imp.rms_jerk)
+           else "")
+        + ". The paper's uniform placement may have had more knots; it does not say.\n"
     )
     add(
         "4. **Smoothness.** The improved reference removes what it was built to remove: its "
@@ -822,6 +904,14 @@ def render_markdown(
             add(f"![{label}]({figures[f'parts_{key}_{method}']})\n")
     add("\nRMS error per trial (log scale): every reference converges monotonically.\n")
     add(f"![RMS error per trial]({figures['convergence']})\n")
+    add(
+        "\nLeft: the factor by which the learning law shrinks the error at each frequency "
+        "from one trial to the next (`rcopt.stability.ilc_convergence`, joint 1; joint 2 has "
+        "the same gains). Middle and right: amplitude spectra of the error in trial 1 (faint) "
+        "and the last trial. The error left after the last trial is what lies where the "
+        "factor is close to 1.\n"
+    )
+    add(f"![learning law and error spectra]({figures['learning']})\n")
     add("\n### Tracking error, every run\n")
     add(md_table(("problem, placement", "method", "trials", "RMS trial 1 (rad)",
                   "trial 1 (% j1 / j2)", "RMS last (rad)", "last (% j1 / j2)",
@@ -913,12 +1003,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     made.append(figure_cases(runs, target("cases")))
     made.append(figure_friction(runs, target("friction")))
     made.append(figure_derivatives(runs, target("derivatives")))
+    ilc = learning_analysis(runs[("painting", "nonuniform", "cubic")].spec)
+    made.append(figure_learning(runs, ilc, target("learning")))
     if args.no_show:
         for fig in made:
             plt.close(fig)
     wall = time.perf_counter() - t0
     command = "python scripts/reproduce_paper.py" + (" --quick" if config.quick else "")
-    text = render_markdown(runs, config, figures, wall, command)
+    text = render_markdown(runs, config, figures, wall, command, ilc)
     md = docs / "reproduction.md"
     md.write_text(text, encoding="utf-8")
     print(f"wrote {md} and {len(figures)} figures in {fig_dir} ({wall:.0f} s)")

@@ -148,7 +148,8 @@ def test_quick_run_writes_the_page_and_its_figures(tmp_path):
                    "Fig. 9 ", "Fig. 12"):
         assert f"| {figure}" in text
     links = re.findall(r"\]\((figures/reproduction_[a-z_]+\.png)\)", text)
-    assert len(links) == 10
+    written = sorted(f"figures/{p.name}" for p in (out / "figures").glob("reproduction_*.png"))
+    assert sorted(links) == written and len(written) >= 11
     for link in links:
         assert (out / link).stat().st_size > 20_000, link
     # the repository's page is not touched by a run into another folder
