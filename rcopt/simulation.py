@@ -815,6 +815,7 @@ def simulate(
     iterations: int | None = None,
     progress: bool = True,
     backend: str = "auto",
+    duration_s: float | None = None,
 ) -> SimulationResult:
     """Run the repetitive controller of a problem for its trials (ERRATA 2 and 3).
 
@@ -832,6 +833,10 @@ def simulate(
         Show a progress bar on stderr (only when it is a terminal).
     backend : {"auto", "compiled", "vm"}
         Rollout backend (:data:`BACKENDS`).
+    duration_s : float, optional
+        Duration T of a trial, s; default ``spec.duration_s``. A designed reference whose
+        duration was free (``[design].free_duration``) passes its own
+        (:attr:`rcopt.trajectory.ReferenceDesign.duration_s`).
 
     Returns
     -------
@@ -865,7 +870,9 @@ def simulate(
     """
     n = spec.n_joints
     h = spec.simulation.sample_time_s
-    T = spec.duration_s
+    T = spec.duration_s if duration_s is None else check_scalar(
+        "duration_s", duration_s, positive=True
+    )
     N = int(round(T / h))
     if abs(N * h - T) > 1e-9 * max(1.0, T):
         raise InputError(
