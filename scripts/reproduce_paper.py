@@ -140,6 +140,8 @@ class Summary:
     max_jerk_jump: np.ndarray
     max_end_acceleration: np.ndarray
     """max(|acc(0)|, |acc(T)|) per joint, rad/s^2."""
+    start_acceleration: np.ndarray
+    """acc(0) per joint, rad/s^2."""
     ipopt_status: str | None
 
 
@@ -160,6 +162,7 @@ def summarize_run(run: Run) -> Summary:
         max_end_acceleration=np.maximum(
             np.abs(m.start_acceleration), np.abs(m.end_acceleration)
         ),
+        start_acceleration=np.asarray(m.start_acceleration),
         ipopt_status=None if run.design.solver is None else run.design.solver.status,
     )
 
@@ -386,9 +389,7 @@ def smoothness_rows(s: Mapping[tuple[str, str, str], Summary]) -> list[list[str]
     """Per reference: RMS and peak jerk, jerk jumps, end accelerations, IPOPT status."""
     rows = []
     for (problem, placement, method), v in s.items():
-        if problem not in ("painting", "simscape_friction") or (
-            problem == "simscape_friction" and method in SOLVED_METHODS
-        ):
+        if problem not in ("painting", "simscape_friction"):
             continue
         rows.append([
             f"{problem}, {placement}", method, v.ipopt_status or "no NLP (solve=False)",
@@ -804,12 +805,12 @@ def render_markdown(
         f"{cub.n_trials} trials (RMS-per-trial figure: it falls behind after the first few "
         "trials and crosses back only near the end); and the first trials differ by "
         f"{_g(first_gap, '.1g')} %. Where the residual error sits differs too (panel (d) of "
-        "the figures): with the conventional spline it is an oscillation at the start of the "
-        "trial, in part 1, where the spline starts from rest with a step in acceleration "
-        f"({_g(cub.max_end_acceleration[0], '.2g')} rad/s^2 on joint 1); with the improved "
-        "one it is spread over the process part, the part that paints, where its tool-tip "
-        "error is visibly larger than the conventional one's (right-hand column of the "
-        "Table 2 figure). The reason is the ERRATA 4 analysis: the paper's correction "
+        "the figures): every reference leaves an oscillation at the start of the trial, in "
+        "part 1, largest with the conventional spline, which starts from rest with a step "
+        f"in acceleration ({_g(cub.start_acceleration[0], '.2g')} rad/s^2 on joint 1); the "
+        "improved one adds error spread over the process part, the part that paints, where "
+        "its tool-tip error is visibly larger than the conventional one's (right-hand column "
+        "of the Table 2 figure). The reason is the ERRATA 4 analysis: the paper's correction "
         "functions make the spline C^3 and start and end it at rest, but their recursion has "
         "gain -1, so each correction spreads through every segment without decaying; the "
         "reference gets wiggles in acceleration and jerk all along the process part (the "
@@ -859,7 +860,7 @@ def render_markdown(
         "by 0.7, and case 3 as m2 = 5 kg (ERRATA 1 note 9). The paper's figures show the arm's "
         "path and claim a smoother path for cases 1 and 2 and no clear effect for case 3. In "
         "rcopt the measured tool-tip path after the last trial lies on the reference within "
-        "micrometres in every case (figure below), so at the paper's scale the paths of both "
+        "a few micrometres in every case (figure below), so at the paper's scale the paths of both "
         "methods look the same; the errors (rad, conventional / improved) are "
         + ", ".join(f"case {k + 1}: {_g(c3[2 * k].rms_rad_last)} / "
                     f"{_g(c3[2 * k + 1].rms_rad_last)}" for k in range(3))
@@ -873,10 +874,12 @@ def render_markdown(
     objective = runs[("simscape_friction", "nonuniform", "cubic-ik")].design.objective
     miss = float("nan") if objective is None else objective.max_waypoint_error_m
     add(
-        "6. **Figure 12, friction plant.** The paper ran a Simscape model for 10 iterations; "
+        "6. **Figure 12, friction plant.** The paper ran a Simscape model for 10 iterations "
+        "(its text says 20 a paragraph later; the problem file uses 10); "
         "rcopt runs the same rigid-body plant with the Table 3 Stribeck and viscous friction, "
         "integrated by RK4. The friction torques of Table 3 are at most 30 mN m, against "
-        "joint torques of tens of N m, so friction barely changes the result, and after "
+        "joint torques of tens to hundreds of N m, so friction barely changes the result, "
+        "and after "
         f"{fr['cubic'].n_trials} trials the methods' RMS errors are within "
         f"{_g(spread, '.2g')} % of each other "
         "(the error is dominated by what the learning has not yet removed, the same for "
@@ -917,11 +920,6 @@ def render_markdown(
                   "trial 1 (% j1 / j2)", "RMS last (rad)", "last (% j1 / j2)",
                   "last / first"), tracking_rows(s)))
     add("\n### Smoothness of the references (rcopt.splines.trajectory_metrics, joint 1 / 2)\n")
-    add(
-        "The references of simscape_friction's NLP methods are the same as painting's "
-        "(same path, lengths and weights; no torque limit is active), so only its two "
-        "solve=False references are listed.\n\n"
-    )
     add(md_table(("problem, placement", "method", "IPOPT status", "RMS jerk (rad/s^3)",
                   "peak jerk (rad/s^3)", "max jerk jump at a knot (rad/s^3)",
                   "max end acceleration (rad/s^2)"), smoothness_rows(s)))

@@ -53,6 +53,7 @@ def _summary(rms_last, pct_last=None, *, rms_jerk=(30.0, 30.0), n_trials=80):
         peak_jerk=np.asarray(rms_jerk, dtype=float) * 3,
         max_jerk_jump=np.array([100.0, 100.0]),
         max_end_acceleration=np.array([10.0, 5.0]),
+        start_acceleration=np.array([10.0, -5.0]),
         ipopt_status="Solve_Succeeded",
     )
 
