@@ -281,3 +281,26 @@ def test_cli_bad_methods_exit_2_in_a_fresh_interpreter(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1].startswith("rcopt design: error: method = ")
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_exit_1_when_a_method_diverges_and_the_report_says_so(tmp_path, capsys):
+    # learning gains far too large: the trials diverge, the design is not certified; the report
+    # is still written (a diverging design is a result), and the exit code is 1
+    spec = variant(tmp_path, {
+        **SMALL,
+        "kp = [100.0, 100.0]     # 1/s^2": "kp = [100000.0, 100000.0]",
+        "kd = [20.0, 20.0]       # 1/s\nDelta_s": "kd = [3000.0, 3000.0]\nDelta_s",
+    })
+    out = tmp_path / "diverged"
+    code = main(["design", "--task", str(spec), "--methods", "rational", "--iterations", "5",
+                 "--no-codegen", "--out", str(out)])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert code == 1 and lines[-1] == str(out)
+    assert "NOT converged" in lines[0] and "NOT CERTIFIED" in lines[0]
+    metrics = json.loads((out / "metrics.json").read_text())
+    jsonschema.validate(metrics, SCHEMA)
+    m = metrics["methods"]["rational"]
+    assert m["verdict"] == "diverged" and m["diverged_at_trial"] == m["n_trials"] < 5
+    assert metrics["verdict"]["best_method"] is None
+    assert metrics["verdict"]["methods_diverged"] == ["rational"]
+    assert 'class="verdict bad"' in (out / "report.html").read_text()
