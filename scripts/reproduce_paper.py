@@ -897,7 +897,10 @@ def render_markdown(
         "axis) and the compensation, learning input u_l and observer estimate tau_hat (right "
         "axis), in each of the three parts and for each joint; (d) reference against measured "
         "position and the error. u_b is recovered as tau - u_l + tau_hat from the recorded "
-        "signals (exact: no torque limit is set). Grey bands mark parts 1 and 3.\n"
+        + ("signals (exact: painting.toml sets no torque limit). "
+           if paint.spec.controller.torque_limit is None else
+           "signals (NOT exact where the torque limit of painting.toml saturates tau). ")
+        + "Grey bands mark parts 1 and 3.\n"
     )
     for key in ("nonuniform", "uniform"):
         for method in SOLVED_METHODS:
