@@ -265,6 +265,7 @@ class DesignResult:
                 "ipopt_status": None if solver is None else solver.status,
                 "ipopt_s": None if solver is None else solver.wall_s,
                 "verdict": m.verdict,
+                "diverged_at": m.diverged_at,
             })
         return rows
 
@@ -282,7 +283,9 @@ class DesignResult:
             jerk = "-" if r["rms_jerk"] is None else f"{r['rms_jerk']:.4g}"
             table.append((
                 r["method"], f"{r['rms_first_rad']:.4g}", f"{r['rms_last_rad']:.4g}",
-                f"{r['ratio']:.3g}", jerk, r["verdict"],
+                f"{r['ratio']:.3g}", jerk,
+                r["verdict"]
+                + ("" if r["diverged_at"] is None else f" at trial {r['diverged_at']}"),
             ))
         widths = [max(len(row[c]) for row in table) for c in range(len(cols))]
         lines = [head]

@@ -660,7 +660,8 @@ def _plot_rms(result: ReportInput) -> bytes:
         i = np.arange(1, r.size + 1)
         ax.semilogy(i, r, _style(m.method), color=_color(m.method, k), lw=1.5,
                     marker="o" if r.size <= 20 else None, ms=4,
-                    label=f"{m.method}: {r[0]:.2e} -> {r[-1]:.2e} rad")
+                    label=f"{m.method}: {r[0]:.2e} -> {r[-1]:.2e} rad"
+                    + ("" if m.diverged_at is None else f" (diverged at trial {m.diverged_at})"))
         if m.diverged_at is not None:
             ax.plot([r.size], [r[-1]], "x", color=_color(m.method, k), ms=10, mew=2)
     ax.set_xlabel("trial i")
