@@ -76,7 +76,9 @@ def leftovers(parent: Path, name: str) -> list[Path]:
 @pytest.fixture(scope="module")
 def result(tmp_path_factory) -> DesignResult:
     spec = load_problem(variant(tmp_path_factory.mktemp("spec"), SMALL))
-    return design(spec, methods=["cubic", "rational"], iterations=3, codegen=False)
+    return design(
+        spec, methods=["cubic", "rational"], iterations=3, codegen=False, compare_placements=True
+    )
 
 
 @pytest.fixture(scope="module")
@@ -143,6 +145,23 @@ def test_metrics_json_validates_against_the_schema(folder, result):
     assert metrics["stability"]["certified"] is True
     assert metrics["stability"]["decay"]["alpha_per_s"] > 0
     assert metrics["verdict"]["best_method"] == result.best_method
+
+
+def test_placement_comparison_is_recorded(folder, result):
+    metrics = json.loads((folder / "metrics.json").read_text())
+    cubic = metrics["methods"]["cubic"]["placements"]
+    assert list(cubic) == ["uniform", "nonuniform", "optimized"]
+    for p in cubic.values():
+        assert p["error"] is None and p["ipopt"]["status"] == "Solve_Succeeded"
+        assert p["ipopt"]["wall_s"] > 0
+    # the used (file's) placement is the one designed, and "optimized" beats both fixed ones
+    used = metrics["methods"]["cubic"]["design"]["objective"]["total"]
+    assert cubic["nonuniform"]["objective"]["total"] == pytest.approx(used)
+    best = cubic["optimized"]["objective"]["total"]
+    assert best < cubic["uniform"]["objective"]["total"] and best < used
+    # rational has no NLP, hence no "optimized"
+    assert list(metrics["methods"]["rational"]["placements"]) == ["uniform", "nonuniform"]
+    assert "optimized" in (folder / "report.md").read_text()
 
 
 def test_schema_rejects_what_it_should(folder):
