@@ -538,7 +538,10 @@ def design(
         t0 = time.perf_counter()
         diverged_at, why = None, None
         try:
-            sim = simulate(spec, reference=ref.trajectory, iterations=n_trials, progress=False)
+            # a reference whose duration was a design variable runs over its own duration
+            free = spec.path is not None and spec.design.free_duration
+            sim = simulate(spec, reference=ref.trajectory, iterations=n_trials, progress=False,
+                           duration_s=ref.duration_s if free else None)
         except DivergenceError as err:
             sim = err.result  # type: ignore[attr-defined]
             diverged_at, why = err.trial, " ".join(str(err).split())
