@@ -641,7 +641,9 @@ def _parse_section(ctx: _Ctx, cls: type, table: Any, name: str) -> Any:
     for k in table:
         if k not in known:
             hint = ", ".join(sorted(known))
-            raise ctx.fail(_key(name, k), table[k], f"no such key; [{name}] takes: {hint}")
+            raise ctx.fail(
+                _key(name, k), table[k], f"a known key of [{name}] (unknown key, a typo?): {hint}"
+            )
     values: dict[str, Any] = {}
     for fname, f in known.items():
         meta = f.metadata
@@ -833,7 +835,7 @@ def load_problem(path: str | Path) -> ProblemSpec:
             raise ctx.fail(
                 f"[{k}]",
                 "..." if isinstance(data[k], dict) else data[k],
-                "no such section; a problem file has " + ", ".join(f"[{t}]" for t in top),
+                "a known section (unknown section, a typo?): " + ", ".join(f"[{t}]" for t in top),
             )
     robot = data.get("robot")
     if robot is None:

@@ -101,7 +101,7 @@ def test_resolve_task_by_name_and_path():
         # a negative mass
         ("masses = [5.0, 3.0]", "masses = [5.0, -3.0]", ["[robot].masses", "-3.0", "> 0"]),
         # an unknown key (a typo)
-        ("Kd = [20.0, 20.0]", "Kdd = [20.0, 20.0]", ["[controller].Kdd", "no such key", "Kd"]),
+        ("Kd = [20.0, 20.0]", "Kdd = [20.0, 20.0]", ["[controller].Kdd", "unknown key", "Kd"]),
         # a wrong length
         ("Kp = [100.0, 100.0]", "Kp = [100.0]", ["[controller].Kp", "2 positive numbers"]),
         # a bad choice
@@ -109,7 +109,7 @@ def test_resolve_task_by_name_and_path():
         # out of range
         ("Delta_s = 0.001", "Delta_s = -0.01", ["[ilc].Delta_s", "-0.01", ">= 0"]),
         # an unknown section
-        ("[simulation]", "[simulations]", ["[simulations]", "no such section"]),
+        ("[simulation]", "[simulations]", ["[simulations]", "unknown section"]),
         # cross-key check: part indices
         ("parts = [2, 10]", "parts = [2, 12]", ["[path].parts", "[2, 12]"]),
         # the time shift is not a whole number of samples
