@@ -813,8 +813,9 @@ def design_reference(
         The problem.
     method : str, optional
         ``"cubic"``, ``"improved"`` or ``"quintic"`` (the design NLP) or ``"rational"`` (only
-        with ``solve=False``); default: the first of ``[trajectory].methods``. Ignored for a
-        ``[joint_path]`` problem.
+        with ``solve=False``; with the unit weights used here it equals the cubic B-spline on
+        the same knots, since the paper's ref. [29] gives no rule for the weights); default:
+        the first of ``[trajectory].methods``. Ignored for a ``[joint_path]`` problem.
     placement : {"uniform", "nonuniform", "optimized"}, optional
         Default: ``[trajectory].placement``. "optimized" starts from the better of the two
         others and lets IPOPT move the knots.
