@@ -1857,6 +1857,9 @@ def stability_report(system: ErrorSystem, ilc: IlcAnalysis, *, task: str = "") -
 def _theta_range(spec: ProblemSpec) -> tuple[float, float] | None:
     """theta2's range from ``[design.limits]`` (None: all of [-pi, pi]).
 
+    The design NLP keeps the joint points within these limits; a ``[joint_path]`` reference,
+    which is not designed, widens the range to its own waypoints.
+
     Only a range inside [-pi, pi] is used as given; anything reaching beyond it is replaced by
     [-pi, pi], which covers every configuration (M depends on cos theta2 only), so the cover is
     never smaller than the joint's range.
@@ -1866,6 +1869,11 @@ def _theta_range(spec: ProblemSpec) -> tuple[float, float] | None:
         return None
     lo = -math.pi if lim.position_min_rad is None else float(lim.position_min_rad[1])
     hi = math.pi if lim.position_max_rad is None else float(lim.position_max_rad[1])
+    if spec.joint_path is not None:
+        # A joint-space reference is not designed within the limits: cover where it goes too
+        # (each rest-to-rest move is monotone between its waypoints).
+        theta2 = [float(w[1]) for w in spec.joint_path.waypoints_rad]
+        lo, hi = min(lo, *theta2), max(hi, *theta2)
     if lo < -math.pi or hi > math.pi or not hi > lo:
         return None
     return (lo, hi)

@@ -486,3 +486,13 @@ def test_lifted_model_is_the_simulated_closed_loop():
     ge, _ = ilc_markov_parameters(100.0, 20.0, h, N)
     predicted = -(np.tril(toeplitz(ge)) @ W[:N])
     assert np.max(np.abs(e[1:] - predicted)) < 1e-5 * np.max(np.abs(predicted))
+
+
+def test_theta_range_covers_a_joint_path_outside_the_limits(tmp_path):
+    """A joint-space reference is not held within [design.limits]: the cover includes it."""
+    text = (ROOT / "benchmarks" / "ilc_reference.toml").read_text()
+    text += "\n[design.limits]\nposition_min_rad = [-3.0, 0.5]\nposition_max_rad = [3.0, 1.0]\n"
+    path = tmp_path / "jp.toml"
+    path.write_text(text)
+    lo, hi = st._theta_range(load_problem(path))
+    assert lo <= -0.8 and hi >= 1.0  # the reference's theta2 runs from 0 to -0.8
