@@ -1763,7 +1763,9 @@ class StabilityReport:
     ilc : IlcAnalysis
         Lifted ILC convergence.
     certified : bool
-        All three LMIs certified and the learning law convergent (monotonic or asymptotic).
+        All three LMIs certified and the learning law monotonically convergent
+        (``||Q (I - S_Delta H)||_2 < 1``); an only asymptotically convergent law (rho < 1 <=
+        norm, possible large transient growth) is reported but not certified.
     reasons : tuple of str
         What is not certified, one line each (empty when ``certified``).
     timings_s : dict
@@ -1841,6 +1843,11 @@ def stability_report(system: ErrorSystem, ilc: IlcAnalysis, *, task: str = "") -
             reasons.append(f"{label}: not certified: {cert.reason}")
     if not ilc.convergent:
         reasons.append(f"ILC: {ilc.verdict}: {ilc.reason}")
+    elif ilc.verdict != "monotonic":
+        # rho < 1 only bounds the error eventually; with ||Q(I - S H)|| >= 1 it may first grow
+        # by orders of magnitude (and trip the simulator's divergence guard), so it is not
+        # certified as a working design.
+        reasons.append(f"ILC: {ilc.verdict} only (not monotonic): {ilc.reason}")
     return StabilityReport(
         task=task,
         system=system,
