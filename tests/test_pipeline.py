@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import SMALL
+from helpers import painting_variant as variant
 
 from rcopt.errors import InputError
 from rcopt.pipeline import (
@@ -24,19 +26,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PAINTING = ROOT / "problems" / "painting.toml"
 
 
-def variant(tmp_path: Path, replacements: dict[str, str], name: str = "v.toml") -> Path:
-    """painting.toml with text replacements (each must occur), written to ``tmp_path``."""
-    text = PAINTING.read_text()
-    for old, new in replacements.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
-#: Fewer knots than the shipped file: the design NLP solves in about a second.
-SMALL = {"control_points = [3, 20, 3]": "control_points = [2, 10, 2]"}
 
 
 @pytest.fixture(scope="module")

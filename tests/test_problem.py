@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rcopt import cli
@@ -62,12 +63,16 @@ def test_every_shipped_problem_is_valid():
 
 
 def test_path_waypoints_are_reachable():
+    from rcopt.dynamics import planar_arm
     from rcopt.trajectory import ik_two_link
 
     for _, path in list_problems():
         spec = load_problem(path)
         if spec.path is not None:
-            ik_two_link(list(spec.path.waypoints), *spec.robot.lengths, elbow=spec.path.elbow)
+            w = np.asarray(spec.path.waypoints)
+            q = ik_two_link(w, *spec.robot.lengths, elbow=spec.path.elbow)
+            arm = planar_arm(masses=[1.0, 1.0], lengths=list(spec.robot.lengths))
+            np.testing.assert_allclose(np.asarray(arm.tip.map(len(q))(q.T)).T, w, atol=1e-12)
 
 
 def test_check_prints_summary(capsys):

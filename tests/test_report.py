@@ -18,6 +18,8 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
+from helpers import SMALL
+from helpers import painting_variant as variant
 
 from rcopt.cli import main
 from rcopt.errors import OutputExistsError
@@ -29,17 +31,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PAINTING = ROOT / "problems" / "painting.toml"
 SCHEMA = json.loads((ROOT / "docs" / "metrics.schema.json").read_text())
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-SMALL = {"control_points = [3, 20, 3]": "control_points = [2, 10, 2]"}
-
-
-def variant(tmp_path: Path, replacements: dict[str, str], name: str = "v.toml") -> Path:
-    text = PAINTING.read_text()
-    for old, new in replacements.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    path = tmp_path / name
-    path.write_text(text)
-    return path
 
 
 class _Refs(HTMLParser):

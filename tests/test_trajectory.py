@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import SMALL
+from helpers import painting_variant as _variant
 
 from rcopt import dynamics
 from rcopt.errors import InputError, SolverError
@@ -27,21 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 PAINTING = ROOT / "problems" / "painting.toml"
 
 
-def _variant(tmp_path: Path, replacements: dict[str, str], name: str = "v.toml") -> Path:
-    text = PAINTING.read_text()
-    for old, new in replacements.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
 @functools.lru_cache(maxsize=1)
 def _small_painting(tmpdir: str) -> Path:
     return _variant(
         Path(tmpdir),
-        {"control_points = [3, 20, 3]": "control_points = [2, 10, 2]"},
+        SMALL,
         "small.toml",
     )
 
