@@ -1906,6 +1906,12 @@ def verify_problem(spec: ProblemSpec, *, grid_step_deg: float = 5.0) -> Stabilit
     """
     from rcopt.dynamics import arm_from_parameters
 
+    if spec.n_joints != 2:
+        raise InputError(
+            f"{spec.source}: [robot] has {spec.n_joints} joints; expected 2: the certified cover "
+            "of M^-1(q) is implemented for two-link arms (M depends on theta2 only). "
+            "rcopt.stability.ilc_convergence analyses the learning law of any arm."
+        )
     t = time.perf_counter()
     arm = arm_from_parameters(spec.robot.parameters())
     obs = spec.observer
