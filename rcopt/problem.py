@@ -279,7 +279,8 @@ class PathSpec:
     elbow: str = _f(
         "choice",
         "-",
-        "Inverse-kinematics branch of a two-link arm.",
+        "Inverse-kinematics branch of a two-link arm: 'up' puts the elbow above the line from "
+        "the base to the tool tip (theta2 < 0), 'down' below it (theta2 > 0).",
         "down",
         choices=("up", "down"),
     )

@@ -126,8 +126,9 @@ def ik_two_link(
         \\theta_1 = \\operatorname{atan2}(y, x) - \\operatorname{atan2}(l_2 \\sin\\theta_2,
         l_1 + l_2 \\cos\\theta_2).
 
-    ``elbow = "down"`` takes :math:`\\theta_2 < 0` (elbow below the line base-tip for a tip in
-    front of the base), ``"up"`` the other branch.
+    ``elbow = "up"`` takes :math:`\\theta_2 < 0`, which puts the elbow above (to the left of)
+    the line from the base to the tool tip; ``"down"`` takes :math:`\\theta_2 > 0`, the elbow
+    below (to the right of) it.
 
     Parameters
     ----------
@@ -165,7 +166,7 @@ def ik_two_link(
             f"expected a point the arm can reach, {abs(l1 - l2):g} m <= r <= {l1 + l2:g} m."
         )
     c2 = np.clip(c2, -1.0, 1.0)
-    sign = -1.0 if elbow == "down" else 1.0
+    sign = -1.0 if elbow == "up" else 1.0
     th2 = sign * np.arccos(c2)
     th1 = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(l2 * np.sin(th2), l1 + l2 * np.cos(th2))
     q = np.column_stack([th1, th2])

@@ -49,7 +49,12 @@ def test_ik_round_trip(elbow):
     arm = dynamics.planar_arm(masses=[1, 1], lengths=[l1, l2])
     tips = np.asarray(arm.tip.map(len(q))(q.T)).T
     np.testing.assert_allclose(tips, pts, atol=1e-12)
-    assert np.all(q[:, 1] <= 1e-12) if elbow == "down" else np.all(q[:, 1] >= -1e-12)
+    assert np.all(q[:, 1] <= 1e-12) if elbow == "up" else np.all(q[:, 1] >= -1e-12)
+    # "up": the elbow lies to the left of the line from the base to the tip (above it for a
+    # tip in front of the base).
+    elbow_xy = l1 * np.column_stack([np.cos(q[:, 0]), np.sin(q[:, 0])])
+    side = np.sign(pts[:, 0] * elbow_xy[:, 1] - pts[:, 1] * elbow_xy[:, 0])
+    assert np.all(side[np.abs(np.sin(q[:, 1])) > 1e-6] == (1 if elbow == "up" else -1))
 
 
 def test_ik_unreachable_names_point_and_range():
