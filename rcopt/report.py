@@ -226,6 +226,7 @@ def _objective(obj: Any) -> dict[str, Any] | None:
         "duration_s": obj.duration,
         "total": obj.total,
         "max_waypoint_error_m": obj.max_waypoint_error_m,
+        "max_limit_ratio": obj.max_limit_ratio,
     }
 
 

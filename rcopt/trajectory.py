@@ -19,6 +19,7 @@ moves :math:`s(u) = 10u^3 - 15u^4 + 6u^5`.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -297,6 +298,10 @@ class DesignObjective:
     """w_path * path_error + w_jerk * jerk + w_duration * duration (``[design.weights]``)."""
     max_waypoint_error_m: float
     """Largest distance of the tool tip from a process waypoint at its time, m."""
+    max_limit_ratio: float | None = None
+    """Largest |value| / limit of the joint velocity, acceleration and nominal torque over a
+    dense grid (the simulation's sample time), across ``[design.limits]``; above 1 a limit is
+    exceeded between the NLP's sample points. None without such limits."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -763,6 +768,29 @@ def _solve_design(
     return tau, Q, sigma, stats
 
 
+def _limit_ratio(spec: ProblemSpec, traj: Any, arm: Any) -> float | None:
+    """Largest |value| / limit of velocity, acceleration and torque on a dense grid."""
+    lim = spec.design.limits
+    pairs = [
+        (lim.velocity_rad_s, 1),
+        (lim.acceleration_rad_s2, 2),
+    ]
+    if lim.velocity_rad_s is None and lim.acceleration_rad_s2 is None and lim.torque_Nm is None:
+        return None
+    t = np.arange(
+        0.0, traj.duration + 0.5 * spec.simulation.sample_time_s, spec.simulation.sample_time_s
+    )
+    d = traj.derivatives(t, 2)
+    ratio = 0.0
+    for limit, nu in pairs:
+        if limit is not None:
+            ratio = max(ratio, float(np.max(np.abs(d[nu]) / np.asarray(limit))))
+    if lim.torque_Nm is not None:
+        tau = np.asarray(arm.inverse_dynamics.map(t.size)(d[0].T, d[1].T, d[2].T)).T
+        ratio = max(ratio, float(np.max(np.abs(tau) / np.asarray(lim.torque_Nm))))
+    return ratio
+
+
 def _check_path_reachable(spec: ProblemSpec) -> None:
     path = spec.path
     assert path is not None
@@ -882,6 +910,7 @@ def design_reference(
         obj = model.objective(tau0, Q0, sigma)
         knots = sigma * tau0
         traj = interpolate(knots, Q0, method=method)
+        obj = dataclasses.replace(obj, max_limit_ratio=_limit_ratio(spec, traj, model.arm))
         tips = np.asarray(model.arm.tip.map(Q0.shape[0])(Q0.T)).T
         return ReferenceDesign(
             method=method,

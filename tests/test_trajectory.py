@@ -147,6 +147,13 @@ def test_design_meets_waypoints_and_limits(tmp_path, method):
     nominal = dynamics.arm_from_parameters(spec.robot.parameters())
     tau = np.asarray(nominal.inverse_dynamics.map(t.size)(q.T, dq.T, ddq.T)).T
     assert np.all(np.abs(tau) <= 1.02 * np.asarray(lim.torque_Nm))
+    # The design reports the same dense check (on the 1 ms grid).
+    dense = max(
+        np.max(np.abs(dq) / np.asarray(lim.velocity_rad_s)),
+        np.max(np.abs(ddq) / np.asarray(lim.acceleration_rad_s2)),
+        np.max(np.abs(tau) / np.asarray(lim.torque_Nm)),
+    )
+    assert d.objective.max_limit_ratio == pytest.approx(dense, rel=2e-3)
     # Rest at start and end.
     np.testing.assert_allclose(d.trajectory([0.0, d.duration_s], 1), 0.0, atol=1e-9)
     if method in ("improved", "quintic"):
