@@ -687,9 +687,7 @@ def _solve_design(
         tk = tau_expr
         spacing = tk[1:] - tk[:-1]
         seg_part = part_of_knot
-        counts = np.asarray(spec.trajectory.control_points, dtype=float)
-        if spec.trajectory.placement == "uniform":
-            counts = np.asarray([np.sum(seg_part == p) for p in range(3)], dtype=float).clip(min=1)
+        counts = np.bincount(seg_part, minlength=3).astype(float).clip(min=1)
         durations = np.asarray(spec.path.durations_s)
         h_min = 0.2 * durations[seg_part] / counts[seg_part]
         g.append(spacing)
