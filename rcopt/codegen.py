@@ -93,7 +93,13 @@ from rcopt.errors import CompilerNotFoundError, InputError
 from rcopt.ilc import AnticipatoryILC, delta_samples, q_filter_pole
 from rcopt.observer import disturbance_observer
 from rcopt.problem import ProblemSpec
-from rcopt.simulation import find_compiler, sample_reference, simulate
+from rcopt.simulation import (
+    base_motion_expr,
+    disturbance_expr,
+    find_compiler,
+    sample_reference,
+    simulate,
+)
 
 __all__ = [
     "CODEGEN_CFLAGS",
@@ -246,31 +252,6 @@ def controller_functions(
     return fns
 
 
-def _disturbance_expr(spec: ProblemSpec, t: Any) -> Any:
-    """tau_d(t) of ``[plant.disturbance]`` as an SX expression (as rcopt.simulation)."""
-    n = spec.n_joints
-    d = spec.plant.disturbance
-    if d is None:
-        return ca.SX.zeros(n)
-    off, amp, f, ph = (np.asarray(v, dtype=float) for v in (d.offset, d.amplitude,
-                                                            d.frequency_hz, d.phase_rad))
-    return ca.vertcat(*[off[j] + amp[j] * ca.sin(2.0 * np.pi * f[j] * t + ph[j]) for j in range(n)])
-
-
-def _base_expr(spec: ProblemSpec, t: Any) -> Any | None:
-    """Base inputs (theta0, dtheta0, ddtheta0, ddx_b, ddz_b) at t, or None for a fixed base."""
-    b = spec.base
-    if b.pitch_amplitude_rad == 0 and b.heave_amplitude_m_s2 == 0:
-        return None
-    wp = 2.0 * np.pi * b.pitch_frequency_hz
-    wz = 2.0 * np.pi * b.heave_frequency_hz
-    A = b.pitch_amplitude_rad
-    return ca.vertcat(
-        A * ca.sin(wp * t), A * wp * ca.cos(wp * t), -A * wp**2 * ca.sin(wp * t), 0.0,
-        b.heave_amplitude_m_s2 * ca.sin(wz * t),
-    )
-
-
 def plant_function(spec: ProblemSpec) -> ca.Function:
     """The true plant over one sample: ``rcopt_plant_rk4(t, x, tau, noise) -> x_next``.
 
@@ -289,8 +270,8 @@ def plant_function(spec: ProblemSpec) -> ca.Function:
 
     def rhs(xx: Any, tt: Any) -> Any:
         q, dq = xx[:n], xx[n:]
-        tau_plant = tau + _disturbance_expr(spec, tt) + noise
-        base = _base_expr(spec, tt)
+        tau_plant = tau + disturbance_expr(spec, tt) + noise
+        base = base_motion_expr(spec, tt)
         if base is None:
             ddq = plant.forward_dynamics(q, dq, tau_plant)
         else:
@@ -327,7 +308,7 @@ def simulation_step_function(spec: ProblemSpec) -> tuple[ca.Function, np.ndarray
 
     n = spec.n_joints
     h = spec.simulation.sample_time_s
-    moving = _base_expr(spec, ca.SX.sym("t")) is not None
+    moving = base_motion_expr(spec, ca.SX.sym("t")) is not None
     rollout = ClosedLoopRollout(
         arm_from_parameters(spec.plant.parameters(spec.robot)),
         arm_from_parameters(spec.robot.parameters()),
@@ -345,8 +326,8 @@ def simulation_step_function(spec: ProblemSpec) -> tuple[ca.Function, np.ndarray
     ref = ca.SX.sym("ref", 9 * n)
     stages = []
     for j, c in enumerate((0.0, 0.5 * h, h)):
-        parts = [ref[3 * n * j : 3 * n * (j + 1)], _disturbance_expr(spec, t + c)]
-        base = _base_expr(spec, t + c)
+        parts = [ref[3 * n * j : 3 * n * (j + 1)], disturbance_expr(spec, t + c)]
+        base = base_motion_expr(spec, t + c)
         if base is not None:
             parts.append(base)
         stages.append(ca.vertcat(*parts))

@@ -75,6 +75,8 @@ __all__ = [
     "find_compiler",
     "write_outputs",
     "check_output_dir",
+    "disturbance_expr",
+    "base_motion_expr",
 ]
 
 #: Rollout backends: ``"auto"`` (compiled if a compiler is found, else the VM), ``"compiled"``
@@ -756,29 +758,56 @@ def sample_reference(
     return arrays[0], arrays[1], arrays[2]
 
 
-def _disturbance(spec: ProblemSpec, t: np.ndarray) -> np.ndarray:
+def disturbance_expr(spec: ProblemSpec, t: Any) -> Any:
+    """The repeating disturbance tau_d(t) of ``[plant.disturbance]``, shape (n_joints, 1).
+
+    ``t`` is a CasADi scalar (or a number); the simulator tabulates this expression and the
+    generated C package compiles it, so both see the same disturbance.
+    """
     n = spec.n_joints
     d = spec.plant.disturbance
     if d is None:
-        return np.zeros((t.size, n))
-    off, amp, f, ph = (np.asarray(v, dtype=float) for v in (d.offset, d.amplitude,
-                                                            d.frequency_hz, d.phase_rad))
-    return off + amp * np.sin(2.0 * np.pi * f * t[:, None] + ph)
+        return ca.DM.zeros(n) + 0 * t
+    off, amp, f, ph = (
+        np.asarray(v, dtype=float) for v in (d.offset, d.amplitude, d.frequency_hz, d.phase_rad)
+    )
+    return ca.vertcat(*[off[j] + amp[j] * ca.sin(2.0 * np.pi * f[j] * t + ph[j]) for j in range(n)])
 
 
-def _base_motion(spec: ProblemSpec, t: np.ndarray) -> np.ndarray | None:
+def base_motion_expr(spec: ProblemSpec, t: Any) -> Any | None:
+    """Base inputs (theta0, dtheta0, ddtheta0, ddx_b, ddz_b) of ``[base]`` at ``t``, shape (5, 1),
+    or None for a fixed base (:data:`rcopt.dynamics.BASE_INPUTS`)."""
     b = spec.base
     if b.pitch_amplitude_rad == 0 and b.heave_amplitude_m_s2 == 0:
         return None
     wp = 2.0 * np.pi * b.pitch_frequency_hz
     wz = 2.0 * np.pi * b.heave_frequency_hz
     A = b.pitch_amplitude_rad
-    out = np.zeros((t.size, 5))  # theta0, dtheta0, ddtheta0, ddx_b, ddz_b
-    out[:, 0] = A * np.sin(wp * t)
-    out[:, 1] = A * wp * np.cos(wp * t)
-    out[:, 2] = -A * wp**2 * np.sin(wp * t)
-    out[:, 4] = b.heave_amplitude_m_s2 * np.sin(wz * t)
-    return out
+    return ca.vertcat(
+        A * ca.sin(wp * t),
+        A * wp * ca.cos(wp * t),
+        -A * wp**2 * ca.sin(wp * t),
+        0 * t,
+        b.heave_amplitude_m_s2 * ca.sin(wz * t),
+    )
+
+
+def _tabulate(expr_of_t: Any, spec: ProblemSpec, t: np.ndarray) -> np.ndarray | None:
+    """Evaluate ``expr_of_t(spec, t)`` on a grid of times, shape (len(t), rows)."""
+    ts = ca.SX.sym("t")
+    e = expr_of_t(spec, ts)
+    if e is None:
+        return None
+    fn = ca.Function("table", [ts], [e]).map(t.size)
+    return np.asarray(fn(t.reshape(1, -1))).T
+
+
+def _disturbance(spec: ProblemSpec, t: np.ndarray) -> np.ndarray:
+    return _tabulate(disturbance_expr, spec, t)
+
+
+def _base_motion(spec: ProblemSpec, t: np.ndarray) -> np.ndarray | None:
+    return _tabulate(base_motion_expr, spec, t)
 
 
 # --------------------------------------------------------------------------------------------
