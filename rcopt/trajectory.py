@@ -1928,4 +1928,14 @@ def reference_for(spec: ProblemSpec, method: str | None = None) -> Any:
     placement = spec.trajectory.placement
     if placement == "optimized":
         placement = "nonuniform"
+    if spec.joint_path is None and not spec.robot.is_urdf:
+        # design_reference(solve=False)'s trajectory without its design model (built for the
+        # objective, the limit ratios and the tips, 0.3 s): the same knots and joint points
+        method = spec.trajectory.methods[0] if method is None else method
+        check_choice("method", method, SPLINE_METHODS)
+        _check_path_reachable(spec)
+        _check_solver_settings(spec)
+        layout = knot_layout(spec.path, spec.trajectory.control_points, placement)
+        _, q = _initial_points(spec, layout)
+        return interpolate_layout(layout.t, q, method, layout)
     return design_reference(spec, method, placement=placement, solve=False).trajectory
