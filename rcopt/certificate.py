@@ -35,9 +35,11 @@ import io
 import json
 import math
 import time
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -66,6 +68,7 @@ __all__ = [
     "StabilityReport",
     "stability_report",
     "certify_problem",
+    "prepare_certificate",
     "certify_urdf",
     "lmi_settings_of",
     "certificate_dict",
@@ -136,6 +139,80 @@ SATURATION_CAVEAT = "covers the unsaturated loop only"
 
 #: File name of the figure in the verification folder.
 FIGURE = "ilc_condition.png"
+
+#: Threads the independent parts of a certificate run in (the three nominal LMIs, the plant's
+#: decay and gain LMIs); Clarabel releases the GIL while it solves, so on a machine with more
+#: than one core they overlap with each other and with the main thread's work (the learning
+#: analyses, the figure). 1 runs them one after the other. Each part is the same computation
+#: either way, so the certificate is the same, bit for bit.
+MAX_THREADS = 4
+
+_T = TypeVar("_T")
+
+
+class _Beside:
+    """Independent parts of a certificate, each in a thread of its own (a context manager).
+
+    :meth:`start` starts one; the function it returns waits for it and gives its value and
+    its own wall time (which overlaps the others'), or raises what it raised. Leaving the
+    ``with`` block waits for every part (and cancels those not started after an exception).
+    """
+
+    def __init__(self, max_threads: int | None = None, *, record: bool = False) -> None:
+        n = MAX_THREADS if max_threads is None else max_threads
+        self._pool = (ThreadPoolExecutor(n, thread_name_prefix="rcopt-certificate")
+                      if n > 1 else None)
+        self._record = record
+        self.started: dict[str, Future[Any]] = {}
+        """With ``record``: each part started, by :func:`_part_key`."""
+
+    def __enter__(self) -> _Beside:
+        return self
+
+    def __exit__(self, exc_type: object, *_: object) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=exc_type is not None)
+
+    def start(self, fn: Callable[..., _T], *args: Any, **kwargs: Any
+              ) -> Callable[[], tuple[_T, float]]:
+        """Start ``fn(*args, **kwargs)``; return the function that waits for it.
+
+        A part :func:`prepare_certificate` computed in this process for the same arguments is
+        taken from there (once) instead.
+        """
+        key = _part_key(fn, args, kwargs) if _PREPARED or self._record else ""
+        if key in _PREPARED:
+            return _PREPARED.pop(key).result
+
+        def timed() -> tuple[_T, float]:
+            t = time.perf_counter()
+            value = fn(*args, **kwargs)
+            return value, time.perf_counter() - t
+
+        if self._pool is None:  # one after the other: now
+            future: Future[tuple[_T, float]] = Future()
+            try:
+                future.set_result(timed())
+            except Exception as err:  # kept for result(), as a thread's would be
+                future.set_exception(err)
+        else:
+            future = self._pool.submit(timed)
+        if self._record:
+            self.started[key] = future
+        return future.result
+
+
+#: The parts :func:`prepare_certificate` computed in this process: key -> the finished part.
+_PREPARED: dict[str, Future[Any]] = {}
+
+
+def _part_key(fn: Callable[..., Any], args: tuple[Any, ...], kwargs: dict[str, Any]) -> str:
+    """The content of a call: its function and a SHA-256 of its pickled arguments."""
+    import hashlib
+    import pickle
+
+    data = pickle.dumps((args, sorted(kwargs.items())), protocol=pickle.HIGHEST_PROTOCOL)
+    return f"{fn.__module__}.{fn.__qualname__}:{hashlib.sha256(data).hexdigest()}"
 
 
 # ============================================================================================
@@ -236,6 +313,10 @@ class StabilityReport:
     each condition of :mod:`rcopt.learning.analysis` with value, limit, margin, status and
     scope, and whether it is certified for :attr:`scope`; None for the PD law, whose
     analysis is :attr:`ilc` and :attr:`plant_ilc`."""
+    figure: tuple[IlcAnalysis, bytes] | None = field(default=None, repr=False, compare=False)
+    """``(ilc, png)``: :func:`plot_ilc_condition` of ``ilc``, drawn while the LMIs were being
+    solved (``certify_problem(figure=True)``); :func:`verification_files` uses it when
+    ``ilc`` is :attr:`ilc`, else draws the figure. None: not drawn yet."""
 
     @property
     def partial(self) -> bool:
@@ -444,21 +525,41 @@ def stability_report(
     StabilityReport
     """
     cfg = LmiSettings() if settings is None else settings
-    timings: dict[str, float] = {"ilc": ilc.elapsed_s}
-    t = time.perf_counter()
-    decay = certify_decay(system, settings=cfg)
-    timings["decay_lmi"] = time.perf_counter() - t
-    t = time.perf_counter()
-    gain_full = certify_gain(system, structure="full", settings=cfg)
-    timings["gain_lmi_full"] = time.perf_counter() - t
-    t = time.perf_counter()
-    if system.observer_form == "none":
-        # Without observer there is no tau_tilde block: blkdiag(P1, P2) would split [e; edot]
-        # and cannot hold (the e block of A^T P + P A is zero), so the block slot is the full P.
-        gain_block = gain_full
-    else:
-        gain_block = certify_gain(system, structure="block", settings=cfg)
-    timings["gain_lmi_block"] = time.perf_counter() - t
+    with _Beside() as beside:
+        return _start_nominal(system, cfg, beside)(
+            ilc, task=task, scope=scope, caveats=caveats)
+
+
+def _start_nominal(
+    system: ErrorSystem, cfg: LmiSettings, beside: _Beside
+) -> Callable[..., StabilityReport]:
+    """Start the three nominal LMIs beside each other; the function returned waits for them
+    and makes :func:`stability_report`'s report (arguments ``ilc``, ``task``, ``scope``,
+    ``caveats``)."""
+    decay_f = beside.start(certify_decay, system, settings=cfg)
+    full_f = beside.start(certify_gain, system, structure="full", settings=cfg)
+    # Without observer there is no tau_tilde block: blkdiag(P1, P2) would split [e; edot]
+    # and cannot hold (the e block of A^T P + P A is zero), so the block slot is the full P.
+    block_f = (None if system.observer_form == "none"
+               else beside.start(certify_gain, system, structure="block", settings=cfg))
+
+    def finish(ilc: IlcAnalysis, *, task: str, scope: str,
+               caveats: tuple[str, ...]) -> StabilityReport:
+        timings: dict[str, float] = {"ilc": ilc.elapsed_s}
+        decay, timings["decay_lmi"] = decay_f()
+        gain_full, timings["gain_lmi_full"] = full_f()
+        gain_block, timings["gain_lmi_block"] = (gain_full, 0.0) if block_f is None else block_f()
+        return _nominal_report(system, ilc, decay, gain_full, gain_block, cfg, timings,
+                               task=task, scope=scope, caveats=caveats)
+
+    return finish
+
+
+def _nominal_report(
+    system: ErrorSystem, ilc: IlcAnalysis, decay: LmiCertificate, gain_full: LmiCertificate,
+    gain_block: LmiCertificate, cfg: LmiSettings, timings: dict[str, float], *, task: str,
+    scope: str, caveats: tuple[str, ...],
+) -> StabilityReport:
     reasons = [
         f"{label}: {cert.reason}"
         for label, cert in (
@@ -689,13 +790,12 @@ def _plant_gain(
     return certify_plant_gain(gsys, inputs), "", time.perf_counter() - t
 
 
-def _plant_parts(
+def _plant_learning(
     spec: ProblemSpec, scope: str, setup: TrialSetup | None = None
-) -> tuple[PlantIlcAnalysis, PlantDecayCertificate | None, str, float]:
-    """The plant (or set) learning analysis and the plant decay LMI (None: not covered)."""
+) -> PlantIlcAnalysis:
+    """The plant (or set) learning analysis."""
     from rcopt.plant_ilc import plant_ilc_analysis
     from rcopt.plant_ilc_bound import with_lifted_bound
-    from rcopt.plant_lmi import certify_plant_decay, plant_error_system
 
     pil = plant_ilc_analysis(
         spec,
@@ -704,14 +804,18 @@ def _plant_parts(
         accuracy=LEARNING_ACCURACY,
     )
     # Q-filter or delta >= 2: the finite-horizon lifted bound decides (docs/plant-certificate.md)
-    pil = with_lifted_bound(spec, pil, duration_s=None if setup is None else setup.duration_s)
-    t = time.perf_counter()
+    return with_lifted_bound(spec, pil, duration_s=None if setup is None else setup.duration_s)
+
+
+def _plant_decay(spec: ProblemSpec) -> tuple[PlantDecayCertificate | None, str]:
+    """The plant decay LMI (None and the reason when not covered)."""
+    from rcopt.plant_lmi import certify_plant_decay, plant_error_system
+
     try:
         psys = plant_error_system(spec, grid_step_deg=PLANT_GRID_STEP_DEG)
     except InputError as err:
-        return pil, None, str(err), time.perf_counter() - t
-    pdec = certify_plant_decay(psys, tolerance=PLANT_DECAY_TOLERANCE)
-    return pil, pdec, "", time.perf_counter() - t
+        return None, str(err)
+    return certify_plant_decay(psys, tolerance=PLANT_DECAY_TOLERANCE), ""
 
 
 def certify_problem(
@@ -722,6 +826,7 @@ def certify_problem(
     ilc_settings: IlcAnalysisSettings | None = None,
     robustness: bool = False,
     setup: TrialSetup | None = None,
+    figure: bool = False,
 ) -> StabilityReport:
     """Certify a problem file's design for a scope: error-system LMIs and ILC convergence.
 
@@ -772,10 +877,20 @@ def certify_problem(
         :func:`rcopt.trial.trial_setup`: with ``[design].free_duration`` the designed
         reference's duration, as the simulated trials and the C package); default the file's
         trial duration.
+    figure : bool
+        Also draw the verification folder's figure (:func:`plot_ilc_condition`) while the
+        LMIs are solved (:attr:`StabilityReport.figure`), for a caller that writes the folder
+        (``rcopt verify --out``).
 
     Returns
     -------
     StabilityReport
+
+    Notes
+    -----
+    The independent parts (the three nominal LMIs, the plant's decay LMI and its gain LMI) run
+    in threads beside each other and beside the learning analyses (:data:`MAX_THREADS`);
+    each is the computation it is alone, so the report is the same.
 
     Raises
     ------
@@ -796,8 +911,6 @@ def certify_problem(
     >>> dict(certify_problem(spec).coverage)["gain LMI"]
     'plant of the file (bounded friction, disturbance, base motion and model error)'
     """
-    from rcopt.dynamics import arm_from_parameters
-
     if scope not in SCOPES:
         raise InputError(f"scope = {scope!r}; expected one of {', '.join(map(repr, SCOPES))}.")
     if scope == "set" and spec.uncertainty is None:
@@ -821,9 +934,20 @@ def certify_problem(
         )
     lmi = lmi_settings_of(spec) if lmi_settings is None else lmi_settings
     t = time.perf_counter()
+    system = _nominal_system(spec, lmi)
+    t_sys = time.perf_counter() - t
+    with _Beside() as beside:
+        return _certify_beside(spec, scope, lmi, system, t_sys, beside, ilc_settings=ilc_settings,
+                               robustness=robustness, setup=setup, figure=figure)
+
+
+def _nominal_system(spec: ProblemSpec, lmi: LmiSettings) -> ErrorSystem:
+    """The nominal error system of a problem on its configuration cover."""
+    from rcopt.dynamics import arm_from_parameters
+
     arm = arm_from_parameters(spec.robot.parameters())
     obs = spec.observer
-    system = error_system(
+    return error_system(
         arm,
         spec.controller.Kp,
         spec.controller.Kd,
@@ -832,7 +956,61 @@ def certify_problem(
         theta_range_rad=_theta_range(spec),
         grid_step_deg=lmi.grid_step_deg,
     )
-    t_sys = time.perf_counter() - t
+
+
+def prepare_certificate(spec: ProblemSpec, *, scope: str = "plant") -> float:
+    """Compute the parts of ``certify_problem(spec, scope=scope)`` that read no trial, ahead.
+
+    The three nominal LMIs and (scopes ``"plant"`` and ``"set"``) the plant's decay LMI do not
+    depend on the reference or the horizon. ``rcopt design`` computes them here, in its
+    background process, while the references are designed; the next :func:`certify_problem`
+    in the same process takes each part whose inputs are the same, bit for bit (a SHA-256 of
+    the pickled arguments), once, instead of computing it again: the same computation, done
+    earlier. Parts not taken are dropped by the next call. Anything that goes wrong here
+    (a file the certificate refuses) is left for :func:`certify_problem` to raise.
+
+    Parameters
+    ----------
+    spec : ProblemSpec
+        The problem, as :func:`certify_problem` will get it.
+    scope : {"plant", "nominal", "set"}
+        The scope :func:`certify_problem` will be asked for.
+
+    Returns
+    -------
+    float
+        Wall time, s.
+    """
+    t0 = time.perf_counter()
+    _PREPARED.clear()
+    if scope not in SCOPES or spec.n_joints != 2 or spec.robot.is_urdf:
+        return time.perf_counter() - t0
+    try:
+        lmi = lmi_settings_of(spec)
+        system = _nominal_system(spec, lmi)
+    except (InputError, ProblemFileError):  # certify_problem says so
+        return time.perf_counter() - t0
+    with _Beside(record=True) as beside:
+        _start_nominal(system, lmi, beside)
+        if scope != "nominal":
+            beside.start(_plant_decay, spec)
+    _PREPARED.update(beside.started)
+    return time.perf_counter() - t0
+
+
+def _certify_beside(
+    spec: ProblemSpec, scope: str, lmi: LmiSettings, system: ErrorSystem, t_sys: float,
+    beside: _Beside, *, ilc_settings: IlcAnalysisSettings | None, robustness: bool,
+    setup: TrialSetup | None, figure: bool,
+) -> StabilityReport:
+    """:func:`certify_problem` once the error system is built: the LMIs in ``beside``'s
+    threads (started first, the longest solve, the plant's gain LMI, among them), the
+    learning analyses and the figure in this one."""
+    nominal = _start_nominal(system, lmi, beside)
+    plant = scope != "nominal"
+    if plant:
+        pdec_f = beside.start(_plant_decay, spec)
+        pgain_f = beside.start(_plant_gain, spec, setup)
     il = spec.ilc
     ilc = ilc_convergence(
         spec.controller.Kp,
@@ -849,14 +1027,13 @@ def certify_problem(
     t = time.perf_counter()
     sat = _saturation(spec, setup)
     t_sat = time.perf_counter() - t
-    report = stability_report(
-        system,
-        ilc,
-        task=spec.task.name,
-        settings=lmi,
-        scope=SCOPE_NAMES[scope],
-        caveats=_caveats(spec, sat),
-    )
+    pil = None
+    if plant:
+        pil = _plant_learning(spec, scope, setup)
+    drawn = (ilc, plot_ilc_condition(ilc)) if figure else None
+    report = nominal(ilc, task=spec.task.name, scope=SCOPE_NAMES[scope],
+                     caveats=_caveats(spec, sat))
+    report = dataclasses.replace(report, figure=drawn)
     report.timings_s["model"] = t_sys
     report.timings_s["saturation"] = t_sat
     margins: dict[str, Any] = {"learning_margin": LEARNING_MARGIN,
@@ -873,7 +1050,8 @@ def certify_problem(
             ("ISS-gain LMIs", "nominal model"),
         )
         return dataclasses.replace(report, coverage=coverage, **extra)
-    pil, pdec, why_dec, t_dec = _plant_parts(spec, scope, setup)
+    assert pil is not None
+    (pdec, why_dec), t_dec = pdec_f()
     report.timings_s["plant_ilc"] = pil.elapsed_s
     report.timings_s["plant_decay_lmi"] = t_dec
     learn_cover = "uncertainty set" if scope == "set" else "plant of the file"
@@ -894,7 +1072,7 @@ def certify_problem(
         except InputError as err:
             why_dec, pdec = str(err), None
         report.timings_s["set_decay_lmi"] = time.perf_counter() - t
-    pgain, why_gain, t_gain = _plant_gain(spec, setup)
+    (pgain, why_gain, _), t_gain = pgain_f()
     report.timings_s["plant_gain_lmi"] = t_gain
     if pgain is None:
         gain_cover = "not covered"
@@ -1445,10 +1623,12 @@ def verification_files(report: StabilityReport | BoxCertificate) -> dict[str, by
     if not isinstance(report, StabilityReport):  # a URDF arm's BoxCertificate
         return report.files()
     text = json.dumps(certificate_dict(report), indent=1, allow_nan=False) + "\n"
+    drawn = report.figure
     return {
         "certificate.json": text.encode("utf-8"),
         "stability.md": render_markdown(report, figure=FIGURE).encode("utf-8"),
-        FIGURE: plot_ilc_condition(report.ilc),
+        FIGURE: drawn[1] if drawn is not None and drawn[0] is report.ilc
+        else plot_ilc_condition(report.ilc),
     }
 
 

@@ -225,7 +225,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     if spec.robot.is_urdf:  # over the URDF's joint box (docs/stability.md §7)
         report = certify_urdf(spec, scope=args.scope)
     else:
-        report = certify_problem(spec, scope=args.scope, robustness=args.robustness)
+        report = certify_problem(spec, scope=args.scope, robustness=args.robustness,
+                                 figure=args.out is not None)
         if spec.ilc.law != "pd":  # the law that runs decides (certificate.json's "law")
             from rcopt.law_comparison import certify_law
 

@@ -14,7 +14,16 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
-from helpers import GAINS_100_35, GAINS_150_30, GAINS_190_25, Q50, SMALL, heavy, painting_variant
+from helpers import (
+    GAINS_100_35,
+    GAINS_150_30,
+    GAINS_190_25,
+    Q50,
+    SMALL,
+    heavy,
+    painting_spec,
+    painting_variant,
+)
 
 from rcopt import certificate as cert
 from rcopt.cli import main
@@ -606,3 +615,112 @@ def test_robustness_margins_reach_the_certificate_and_the_report_rows():
     assert "Robustness (monotone learning, proven)" in cert.render_markdown(report)
     (row,) = [r for r in report.plant_rows() if r[0] == "robustness of learning"]
     assert f"{100 * rb.uniform_scale_error.certified_at:.1f} %" in row[2]
+
+
+# --------------------------------------------------------------------------------------------
+# Speed without a change of number (issue 14): threads, parts computed ahead, the quick
+# reference, the figure drawn while the LMIs are solved
+# --------------------------------------------------------------------------------------------
+
+
+def _without_times(report: cert.StabilityReport) -> str:
+    """certificate.json of ``report`` without its wall times (every number else, as text)."""
+
+    def strip(x):
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items()
+                    if k not in ("timings_s", "solve_time_s", "elapsed_s")}
+        if isinstance(x, list):
+            return [strip(v) for v in x]
+        return x
+
+    return json.dumps(strip(cert.certificate_dict(report)), sort_keys=True)
+
+
+@pytest.fixture
+def solves(monkeypatch):
+    """Count Clarabel's solves (the SDP solution cache off)."""
+    from rcopt import stability
+
+    monkeypatch.setenv("RCOPT_SDP_CACHE", "0")
+    calls = []
+    real = stability._clarabel_solve
+
+    def counted(*args):
+        calls.append(args[4])  # the cone sizes
+        return real(*args)
+
+    monkeypatch.setattr(stability, "_clarabel_solve", counted)
+    return calls
+
+
+def test_threads_and_parts_prepared_ahead_give_the_same_certificate(
+        monkeypatch, solves, tmp_path):
+    spec = load_problem(resolve_task("painting"))
+    threaded = cert.certify_problem(spec, scope="nominal")
+    n_solves = len(solves)
+    assert n_solves == threaded.decay.stats["n_solves"] + 2
+    monkeypatch.setattr(cert, "MAX_THREADS", 1)  # one after the other, as before
+    serial = cert.certify_problem(spec, scope="nominal")
+    assert _without_times(threaded) == _without_times(serial)
+    # parts computed ahead (rcopt design's background process) are taken, once, bit for bit
+    monkeypatch.setattr(cert, "MAX_THREADS", 4)
+    cert.prepare_certificate(spec, scope="nominal")
+    assert len(cert._PREPARED) == 3 and len(solves) == 3 * n_solves
+    prepared = cert.certify_problem(spec, scope="nominal")
+    assert len(solves) == 3 * n_solves and not cert._PREPARED
+    assert _without_times(prepared) == _without_times(serial)
+    # another problem's parts are not taken; the next prepare drops those not taken
+    other = {"Kd = [20.0, 20.0]       # 1/s": "Kd = [21.0, 21.0]"}  # other nominal LMIs
+    cert.prepare_certificate(painting_spec(tmp_path, other), scope="nominal")
+    assert len(cert._PREPARED) == 3
+    before = len(solves)
+    again = cert.certify_problem(spec, scope="nominal")
+    assert len(solves) == before + n_solves and len(cert._PREPARED) == 3
+    assert _without_times(again) == _without_times(serial)
+    cert._PREPARED.clear()
+
+
+def test_an_error_in_a_threaded_part_is_raised(monkeypatch):
+    from rcopt import stability
+
+    def broken(*args, **kwargs):
+        raise InputError("broken decay LMI")
+
+    monkeypatch.setattr(cert, "certify_decay", broken)
+    spec = load_problem(resolve_task("painting"))
+    with pytest.raises(InputError, match="broken decay LMI"):
+        cert.certify_problem(spec, scope="nominal")
+    assert stability.certify_decay is not broken
+
+
+def test_quick_reference_is_design_reference_without_the_nlp_bit_for_bit():
+    from rcopt.trajectory import design_reference, reference_for
+
+    spec = load_problem(resolve_task("painting"))
+    t = np.linspace(0.0, spec.duration_s, 1201)
+    for method in spec.trajectory.methods:
+        quick = reference_for(spec, method)
+        full = design_reference(spec, method, placement=spec.trajectory.placement,
+                                solve=False).trajectory
+        for nu in (0, 1, 2):
+            np.testing.assert_array_equal(np.asarray(quick(t, nu)), np.asarray(full(t, nu)))
+
+
+def test_figure_drawn_beside_the_lmis_is_the_one_written(monkeypatch, tmp_path):
+    spec = load_problem(resolve_task("painting"))
+    report = cert.certify_problem(spec, scope="nominal", figure=True)
+    assert report.figure is not None and report.figure[0] is report.ilc
+    png = cert.plot_ilc_condition(report.ilc)
+    assert report.figure[1] == png
+
+    def not_again(ilc):
+        raise AssertionError("the figure was drawn again")
+
+    monkeypatch.setattr(cert, "plot_ilc_condition", not_again)
+    cert.write_verification(report, tmp_path / "v")
+    assert (tmp_path / "v" / cert.FIGURE).read_bytes() == png
+    # a report whose ilc was replaced does not carry the old figure into the folder
+    other = dataclasses.replace(report, ilc=dataclasses.replace(report.ilc))
+    with pytest.raises(AssertionError, match="drawn again"):
+        cert.verification_files(other)
