@@ -41,7 +41,7 @@ from rcopt._background import WorkerError
 from rcopt._validation import check_choice, check_scalar
 from rcopt.arms import model_arm
 from rcopt.box_certificate import BoxCertificate, task_joint_box
-from rcopt.certificate import StabilityReport, certify_problem, certify_urdf
+from rcopt.certificate import StabilityReport, certify_problem, certify_urdf, prepare_certificate
 from rcopt.codegen import CHECK_RTOL, build_package, check_example
 from rcopt.errors import (
     CompilerNotFoundError,
@@ -966,6 +966,9 @@ def design(
              and not _certificate_reads_the_reference(spec, scope))
     if early:
         certify_beside(None)
+    elif worker is not None and worker.alive and not spec.robot.is_urdf:
+        # the certificate's parts that read no trial, in the worker while the references run
+        worker.submit(prepare_certificate, spec, scope=scope)
 
     results: dict[str, MethodResult] = {}
     setups: dict[str, TrialSetup] = {}  # one trial setup per method, shared by its stages
