@@ -1055,12 +1055,25 @@ def certify_decay(
         return ver is not None and ver.passed, status, Pv, ver
 
     unstable = _unstable_points(system)
-    ok, status, Pv, ver = attempt(0.0)
     best: tuple[float, str, np.ndarray | None, LmiVerification | None] | None = None
-    if ok:
-        best = (0.0, status, Pv, ver)
-        lo, hi = 0.0, -_spectral_abscissa(system)
-        for _ in range(cfg.max_bisections):
+    lo, hi = 0.0, -_spectral_abscissa(system)
+    # The bisection's first step, alpha = hi / 2, comes first: a P verified there is verified
+    # for alpha = 0 too (A^T P + P A + 2 alpha P decreases with alpha, P > 0), so alpha = 0 is
+    # solved only when it fails, and the steps are those of the bisection from [0, hi].
+    ok, steps = False, 0
+    if hi > 0 and cfg.max_bisections > 0:
+        steps = 1
+        ok, status, Pv, ver = attempt(0.5 * hi)
+        if ok:
+            lo, best = 0.5 * hi, (0.5 * hi, status, Pv, ver)
+        else:
+            hi = 0.5 * hi
+    if not ok:
+        ok, status, Pv, ver = attempt(0.0)
+        if ok:
+            best = (0.0, status, Pv, ver)
+    if best is not None:
+        for _ in range(cfg.max_bisections - steps):
             if hi - lo <= cfg.decay_rel_tol * max(lo, 1e-12):
                 break
             mid = 0.5 * (lo + hi)

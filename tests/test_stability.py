@@ -388,3 +388,23 @@ def test_sdp_solution_cache_gives_the_same_certificate_bit_for_bit(tmp_path, mon
     assert again.stats["cached_solves"] == again.stats["n_solves"] - 1
     np.testing.assert_array_equal(again.P, cold.P)
     assert entries[0].read_bytes()[:2] == b"PK"  # rewritten as a zip (npz) archive
+
+
+@pytest.mark.parametrize("max_condition, zero_solved", [(1e4, False), (100.0, True)])
+def test_decay_bisection_solves_alpha_zero_only_when_its_first_step_fails(
+        monkeypatch, max_condition, zero_solved):
+    """The steps are those of the bisection from [0, spectral bound] (the same alphas, so the
+    same programs, P and alpha); alpha = 0 is solved only after a failed first step."""
+    monkeypatch.setenv("RCOPT_SDP_CACHE", "0")
+    cert = st.certify_decay(_system(), settings=st.LmiSettings(max_condition=max_condition))
+    steps = cert.stats["bisection"]
+    lo, hi = 0.0, cert.stats["spectral_bound"]
+    assert steps[0]["alpha"] == 0.5 * hi
+    assert (steps[1]["alpha"] == 0.0) is zero_solved and steps[1]["verified"]
+    bisection = [s for s in steps if s["alpha"] != 0.0]
+    for s in bisection:  # each step the middle of the bracket the steps before left
+        assert s["alpha"] == 0.5 * (lo + hi)
+        lo, hi = (s["alpha"], hi) if s["verified"] else (lo, s["alpha"])
+    assert cert.certified and cert.alpha == lo and tuple(cert.stats["alpha_bracket"]) == (lo, hi)
+    assert hi - lo <= st.LmiSettings().decay_rel_tol * lo
+    assert cert.stats["n_solves"] == len(bisection) + zero_solved
