@@ -19,9 +19,14 @@ difference is printed.
 Each child runs in an empty directory: ``python -m`` puts the working directory first on
 ``sys.path``, ahead of ``PYTHONPATH``, which selects the tree.
 
+``--no-sdp-cache`` runs every child with ``RCOPT_SDP_CACHE=0``: the certificate solves every
+SDP in every run (as after an edit that changes the LMIs), while the compiled code stays cached
+after the cold run.
+
 Usage::
 
-    python benchmarks/design_painting.py --repeat 3 [--old /tmp/rcopt_old] [--limit 60]
+    python benchmarks/design_painting.py --repeat 3 [--old /tmp/rcopt_old] [--no-sdp-cache]
+        [--limit 60]
 
 Exit code 1 when a run of the new tree exceeds ``--limit`` seconds or does not exit 0.
 """
@@ -118,6 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="warm runs after the cold one")
     parser.add_argument("--limit", type=float, default=60.0, help="time limit per run, s")
     parser.add_argument("--old", type=Path, help="another rcopt tree to run side by side")
+    parser.add_argument("--no-sdp-cache", action="store_true",
+                        help="RCOPT_SDP_CACHE=0 in every child: every run solves every SDP")
     parser.add_argument("extra", nargs="*", help="more arguments for rcopt design (after --)")
     args = parser.parse_args(argv)
 
@@ -133,6 +140,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             env = dict(os.environ)
             env["RCOPT_CACHE_DIR"] = str(Path(caches) / name / "rcopt")
             env["MPLCONFIGDIR"] = str(Path(caches) / name / "matplotlib")
+            if args.no_sdp_cache:
+                env["RCOPT_SDP_CACHE"] = "0"
             envs[name] = env
         for k in range(args.repeat + 1):
             for name, tree in trees.items():
@@ -147,7 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 r["codes"].append(code)
                 r["metrics"], r["cert"], r["stderr"] = metrics, cert, err
                 loads.append(os.getloadavg())
-    result: dict = {"command": f"rcopt design --task {args.task} --out DIR " + " ".join(args.extra)}
+    result: dict = {"command": f"rcopt design --task {args.task} --out DIR " + " ".join(args.extra),
+                    "sdp_cache": "off" if args.no_sdp_cache else "on"}
     for name, r in runs.items():
         methods = r["metrics"].get("methods", {})
         result[name] = {

@@ -19,11 +19,15 @@ measured under the same load, and the certificates are compared number by number
 gamma, P, the re-check's eigenvalues, the ILC norms, and the plant's decay and gain LMIs: alpha,
 mu, P and the error bounds), for the cold and for the last warm run.
 
+``--no-sdp-cache`` runs every child with ``RCOPT_SDP_CACHE=0``: every run solves every SDP
+(as after an edit of the gains, the plant or the reference), the goal of issue 14 item 4.
+
 ``--scale`` also times :func:`rcopt.ilc_convergence.ilc_convergence` alone for growing N.
 
 Usage::
 
-    python benchmarks/verify_painting.py --repeat 5 [--old /tmp/rcopt_old] [--scale] [--limit 10]
+    python benchmarks/verify_painting.py --repeat 5 [--old /tmp/rcopt_old] [--no-sdp-cache]
+        [--scale] [--limit 10]
 
 (``--repeat`` counts the warm runs, after the cold one.)
 
@@ -53,6 +57,10 @@ def _child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+#: Extra environment of every child (``--no-sdp-cache`` sets ``RCOPT_SDP_CACHE=0``).
+CHILD_ENV: dict[str, str] = {}
+
+
 def timed(cmd: list[str], tree: Path,
           cache: Path | None = None) -> tuple[float, float, subprocess.CompletedProcess]:
     """Wall and CPU time (user + sys) of one child process that imports rcopt from ``tree``.
@@ -60,7 +68,7 @@ def timed(cmd: list[str], tree: Path,
     The child runs in an empty directory: ``python -m`` and ``python -c`` put the working
     directory first on ``sys.path``, ahead of ``PYTHONPATH``.
     """
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    env = dict(os.environ, PYTHONPATH=str(tree), **CHILD_ENV)
     if cache is not None:
         env["RCOPT_CACHE_DIR"] = str(cache)
     with tempfile.TemporaryDirectory() as cwd:
@@ -178,7 +186,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--limit", type=float, default=10.0, help="time limit per run, s")
     parser.add_argument("--old", type=Path, help="another rcopt tree to run side by side")
     parser.add_argument("--scale", action="store_true", help="also time the ILC analysis vs N")
+    parser.add_argument("--no-sdp-cache", action="store_true",
+                        help="RCOPT_SDP_CACHE=0 in every child: every run solves every SDP")
     args = parser.parse_args(argv)
+    if args.no_sdp_cache:
+        CHILD_ENV["RCOPT_SDP_CACHE"] = "0"
 
     trees = {"new": HERE}
     if args.old is not None:
@@ -202,7 +214,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 certs[name] = cert
                 loads.append(os.getloadavg()[0])
     result: dict = {"command": f"rcopt verify --task {args.task} --out DIR",
-                    "warm_runs": args.repeat}
+                    "warm_runs": args.repeat,
+                    "sdp_cache": "off" if args.no_sdp_cache else "on"}
     for name in trees:
         cert = certs[name]
         result[name] = {
