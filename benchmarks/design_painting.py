@@ -78,12 +78,17 @@ def run_once(task: str, tree: Path, env: dict[str, str],
 #: finds the cold run's answers) and the number of bounds the robustness bisection computed.
 SKIP = ("time", "elapsed", "wall", "timing", "cached", "evaluations")
 
+#: Keys skipped by their whole name: the decay LMI's bisection steps and solve counts (which
+#: steps were solved, not their result: alpha = 0 is solved only when the first step fails).
+SKIP_KEYS = ("bisection", "n_solves")
+
 
 def _numbers(x: object, skip: tuple[str, ...] = SKIP) -> list:
-    """Every number of a JSON document, wall times (and the other :data:`SKIP` keys) aside, in
-    document order."""
+    """Every number of a JSON document, wall times (and the other :data:`SKIP` and
+    :data:`SKIP_KEYS` keys) aside, in document order."""
     if isinstance(x, dict):
-        return [v for k, val in x.items() if not any(s in k for s in skip)
+        return [v for k, val in x.items()
+                if not any(s in k for s in skip) and k not in SKIP_KEYS
                 for v in _numbers(val, skip)]
     if isinstance(x, list):
         return [v for val in x for v in _numbers(val, skip)]

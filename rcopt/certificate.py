@@ -966,7 +966,8 @@ def prepare_certificate(spec: ProblemSpec, *, scope: str = "plant") -> float:
     background process, while the references are designed; the next :func:`certify_problem`
     in the same process takes each part whose inputs are the same, bit for bit (a SHA-256 of
     the pickled arguments), once, instead of computing it again: the same computation, done
-    earlier. Parts not taken are dropped by the next call. Anything that goes wrong here
+    earlier. The parts run one after the other here (the process's other work keeps the other
+    core busy). Parts not taken are dropped by the next call. Anything that goes wrong here
     (a file the certificate refuses) is left for :func:`certify_problem` to raise.
 
     Parameters
@@ -990,7 +991,8 @@ def prepare_certificate(spec: ProblemSpec, *, scope: str = "plant") -> float:
         system = _nominal_system(spec, lmi)
     except (InputError, ProblemFileError):  # certify_problem says so
         return time.perf_counter() - t0
-    with _Beside(record=True) as beside:
+    # one after the other: beside the references and trials, which keep the other core busy
+    with _Beside(1, record=True) as beside:
         _start_nominal(system, lmi, beside)
         if scope != "nominal":
             beside.start(_plant_decay, spec)
@@ -1006,11 +1008,12 @@ def _certify_beside(
     """:func:`certify_problem` once the error system is built: the LMIs in ``beside``'s
     threads (started first, the longest solve, the plant's gain LMI, among them), the
     learning analyses and the figure in this one."""
-    nominal = _start_nominal(system, lmi, beside)
     plant = scope != "nominal"
+    if plant:  # the plant's gain LMI first: the longest solve
+        pgain_f = beside.start(_plant_gain, spec, setup)
+    nominal = _start_nominal(system, lmi, beside)
     if plant:
         pdec_f = beside.start(_plant_decay, spec)
-        pgain_f = beside.start(_plant_gain, spec, setup)
     il = spec.ilc
     ilc = ilc_convergence(
         spec.controller.Kp,
