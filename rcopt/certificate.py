@@ -165,6 +165,8 @@ class _Beside:
         self._record = record
         self.started: dict[str, Future[Any]] = {}
         """With ``record``: each part started, by :func:`_part_key`."""
+        self.prepared_s = 0.0
+        """Own wall time of the parts taken from :func:`prepare_certificate`, s."""
 
     def __enter__(self) -> _Beside:
         return self
@@ -182,7 +184,10 @@ class _Beside:
         """
         key = _part_key(fn, args, kwargs) if _PREPARED or self._record else ""
         if key in _PREPARED:
-            return _PREPARED.pop(key).result
+            prepared = _PREPARED.pop(key)
+            if prepared.exception() is None:
+                self.prepared_s += prepared.result()[1]
+            return prepared.result
 
         def timed() -> tuple[_T, float]:
             t = time.perf_counter()
@@ -1038,6 +1043,8 @@ def _certify_beside(
                      caveats=_caveats(spec, sat))
     report = dataclasses.replace(report, figure=drawn)
     report.timings_s["model"] = t_sys
+    if beside.prepared_s:  # the parts' times above are those of prepare_certificate
+        report.timings_s["prepared"] = beside.prepared_s
     report.timings_s["saturation"] = t_sat
     margins: dict[str, Any] = {"learning_margin": LEARNING_MARGIN,
                                "learning_accuracy": LEARNING_ACCURACY}

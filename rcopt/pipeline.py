@@ -1078,10 +1078,13 @@ def design(
         waited = time.perf_counter() - t0
         timings["stability"] = own_s
         beside = ("the references, simulations and codegen" if early else "the codegen stage")
+        ahead = getattr(certified[0], "timings_s", {}).get("prepared")  # prepare_certificate
         emit("stability", None, "done", own_s,
              f"{_stability_message(*certified)} (in a background process beside {beside}, "
              f"{time.perf_counter() - t_background:.2f} s after it started; waited "
-             f"{waited:.2f} s for it)")
+             f"{waited:.2f} s for it" + ("" if not ahead else
+             f"; and {ahead:.2f} s before, its trial-independent LMIs beside the references")
+             + ")")
     stab, stab_note = certified
     stab = _stay_in_box(stab, results)
     timings["total"] = time.perf_counter() - t_total

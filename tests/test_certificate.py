@@ -670,6 +670,10 @@ def test_threads_and_parts_prepared_ahead_give_the_same_certificate(
     prepared = cert.certify_problem(spec, scope="nominal")
     assert len(solves) == 3 * n_solves and not cert._PREPARED
     assert _without_times(prepared) == _without_times(serial)
+    # the timings say so: the parts' own times, and their sum as computed before
+    assert "prepared" not in serial.timings_s
+    assert prepared.timings_s["prepared"] == pytest.approx(sum(
+        prepared.timings_s[k] for k in ("decay_lmi", "gain_lmi_full", "gain_lmi_block")))
     # another problem's parts are not taken; the next prepare drops those not taken
     other = {"Kd = [20.0, 20.0]       # 1/s": "Kd = [21.0, 21.0]"}  # other nominal LMIs
     cert.prepare_certificate(painting_spec(tmp_path, other), scope="nominal")
