@@ -941,9 +941,24 @@ def certify_problem(
     t = time.perf_counter()
     system = _nominal_system(spec, lmi)
     t_sys = time.perf_counter() - t
+    _import_for_threads()
     with _Beside() as beside:
         return _certify_beside(spec, scope, lmi, system, t_sys, beside, ilc_settings=ilc_settings,
                                robustness=robustness, setup=setup, figure=figure)
+
+
+def _import_for_threads() -> None:
+    """Import here what the parts import in their threads (Clarabel, scipy.sparse, the quick
+    reference): two threads importing modules that import each other can meet in Python's
+    import locks and one of them get a partly initialised module."""
+    import hashlib  # noqa: F401
+    import tempfile  # noqa: F401
+
+    import clarabel  # noqa: F401
+    import scipy.sparse  # noqa: F401
+
+    import rcopt._native  # noqa: F401
+    import rcopt.trajectory  # noqa: F401
 
 
 def _nominal_system(spec: ProblemSpec, lmi: LmiSettings) -> ErrorSystem:
