@@ -28,7 +28,16 @@ Variants (``--variants``, any of):
   local equations, tightening rounds warm-started);
 - ``jit``: this tree's SX NLP compiled by CasADi's own JIT (gcc, ``-O0``) at every build;
 - ``lbfgs``: this tree with IPOPT's limited-memory quasi-Newton Hessian instead of the exact
-  one for moving knots (``ipopt.hessian_approximation = "limited-memory"``).
+  one for moving knots (``ipopt.hessian_approximation = "limited-memory"``);
+- ``previous``: this tree with the moving-knot tightening rounds as before 2026-12-16 22:00
+  UTC: IPOPT's warm start from the last multipliers (``warm_start_init_point``, barrier 1e-3,
+  pushes 1e-9) and no extra limit points from the fixed starting design
+  (``rcopt.trajectory._WARM_ROUND``, ``_START_PROBES``).
+
+With ``--simulate`` each design's reference also runs the problem's simulation
+(``rcopt.simulation.simulate``, the problem's trials) and the JSON gets its RMS error of the
+first and last trial; the knot times are in the JSON too, and the end compares every variant's
+with the first's (J, knots, RMS: relative differences).
 
 Usage::
 
@@ -58,7 +67,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def worker(variant: str, task: str, placement: str, methods: Sequence[str]) -> None:
+def worker(
+    variant: str, task: str, placement: str, methods: Sequence[str], sim: bool = False
+) -> None:
     """Design every method in this process and print the per-method figures as JSON."""
     import casadi as ca
 
@@ -91,6 +102,15 @@ def worker(variant: str, task: str, placement: str, methods: Sequence[str]) -> N
         trajectory._nlpsol = quasi_newton
     elif variant == "jit":
         trajectory._NLP_EVALUATION = {"fixed": "mx", "free": "mx"}  # expanded by the patch
+    elif variant == "previous":
+        trajectory._WARM_ROUND = {
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.mu_init": 1e-3,
+            "ipopt.warm_start_bound_push": 1e-9,
+            "ipopt.warm_start_slack_bound_push": 1e-9,
+            "ipopt.warm_start_mult_bound_push": 1e-9,
+        }
+        trajectory._START_PROBES = False
     # CPU s of the IPOPT calls and of the NLP builds, each split into fixed and moving knots
     cpu = {"ipopt": 0.0, "ipopt_free": 0.0, "build_free": 0.0}
     solve = trajectory._DesignNLP.solve
@@ -133,7 +153,14 @@ def worker(variant: str, task: str, placement: str, methods: Sequence[str]) -> N
             "max_limit_ratio": d.max_limit_ratio,
             "waypoint_error_m": d.objective.max_waypoint_error_m,
             "success": d.solver.success,
+            "knots": [float(t) for t in d.knot_times],
         }
+        if sim:
+            from rcopt.simulation import simulate
+
+            r = simulate(spec, reference=d.trajectory, progress=False)
+            out[method]["rms_first_rad"] = float(r.rms_rad[0])
+            out[method]["rms_last_rad"] = float(r.rms_rad[-1])
     print(json.dumps(out))
 
 
@@ -145,11 +172,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--placements", default="nonuniform,optimized")
     parser.add_argument("--methods", default="cubic,improved,quintic")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--simulate", action="store_true",
+                        help="also simulate each design's reference (RMS of the trials)")
     parser.add_argument("--worker", nargs=3, metavar=("VARIANT", "TASK", "PLACEMENT"))
     args = parser.parse_args(argv)
     methods = args.methods.split(",")
     if args.worker:
-        worker(*args.worker, methods)
+        worker(*args.worker, methods, args.simulate)
         return 0
     runs: dict[tuple[str, str, str], list[dict]] = {}
     load = [os.getloadavg()]
@@ -161,7 +190,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     tree = args.old if variant.startswith("old") else str(ROOT)
                     env["PYTHONPATH"] = tree
                     cmd = [sys.executable, str(Path(__file__).resolve()), "--methods",
-                           args.methods, "--worker", variant, task, placement]
+                           args.methods, *(["--simulate"] if args.simulate else []),
+                           "--worker", variant, task, placement]
                     proc = subprocess.run(cmd, capture_output=True, text=True, env=env,
                                           check=False, cwd=tree)
                     if proc.returncode != 0:
@@ -196,6 +226,26 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"{med['call_cpu_s']:.2f} | {med['call_wall_s']:.2f} | {last['J']:.10g} | "
                   f"{last['max_limit_ratio']:.9g} | "
                   f"{last.get('waypoint_error_m', float('nan')):.2g} |")
+    variants = args.variants.split(",")
+    if len(variants) > 1:
+        print()
+        print(f"Against {variants[0]} (last round): relative differences")
+        print()
+        print("| task | placement | variant | method | J | knot times (max abs, s) | "
+              "RMS first trial | RMS last trial |")
+        print("|---|---|---|---|---|---|---|---|")
+        for (task, placement, variant), rs in runs.items():
+            ref = runs.get((task, placement, variants[0]))
+            if variant == variants[0] or not ref:
+                continue
+            for m in methods:
+                a, b = ref[-1][m], rs[-1][m]
+                dk = (max(abs(x - y) for x, y in zip(a["knots"], b["knots"], strict=True))
+                      if len(a.get("knots", ())) == len(b.get("knots", ())) else float("nan"))
+                rel = {k: (b[k] - a[k]) / abs(a[k]) if k in a and k in b else float("nan")
+                       for k in ("J", "rms_first_rad", "rms_last_rad")}
+                print(f"| {task} | {placement} | {variant} | {m} | {rel['J']:+.2e} | {dk:.2e} | "
+                      f"{rel['rms_first_rad']:+.2e} | {rel['rms_last_rad']:+.2e} |")
     return 0
 
 

@@ -262,6 +262,9 @@ class SolverStats:
     limit_rounds: int = 0
     """Re-solves with tightened limits after the first solve (``[design.solver].limit_rounds``
     at most)."""
+    probes: tuple[tuple[int, float], ...] = ()
+    """The extra limit points of the last solve, (segment, fraction of it): where the dense
+    check found a limit exceeded between the NLP's sample points."""
 
 
 #: Weight of the tool orientation error in a URDF arm's path error, m^2 per unit of
@@ -910,7 +913,8 @@ class _DesignNLP:
     (:meth:`solve`), so that a tightening round re-solves this NLP instead of building
     another; for moving knots only the segments in ``probe_segments`` have one, and the NLP
     is expanded to SX with IPOPT's derivative functions assembled per block of constraints
-    (:func:`_block_solver`); given ``reuse``, a knot-moving NLP of the same model, start
+    (:func:`_block_solver`) and, with ``warm``, IPOPT's options for a tightening round
+    (:data:`_WARM_ROUND`); given ``reuse``, a knot-moving NLP of the same model, start
     and free variables, it takes the derivative functions of every block it shares with
     that one, so a tightening round builds only the block of its extra limit points.
     """
@@ -1163,15 +1167,8 @@ class _DesignNLP:
             "ipopt.acceptable_tol": settings.acceptable_tol,
         }
         if warm:
-            # A tightening round starts from the last round's solution and multipliers, with
-            # the barrier parameter where that solve ended, instead of IPOPT's cold start.
-            opts.update({
-                "ipopt.warm_start_init_point": "yes",
-                "ipopt.mu_init": _WARM_MU_INIT,
-                "ipopt.warm_start_bound_push": 1e-9,
-                "ipopt.warm_start_slack_bound_push": 1e-9,
-                "ipopt.warm_start_mult_bound_push": 1e-9,
-            })
+            # A tightening round starts from the last round's solution (:data:`_WARM_ROUND`).
+            opts.update(_WARM_ROUND)
         self.warm = warm
         self.lam_x: np.ndarray | None = None
         self.lam_g: np.ndarray | None = None
@@ -1402,8 +1399,30 @@ def _design_model(spec: ProblemSpec, method: str, rest_waypoint: tuple[int, ...]
     return _DesignModel(spec, method, rest_waypoint)
 
 
-#: IPOPT's barrier parameter at the start of a warm-started tightening round (moving knots).
-_WARM_MU_INIT = 1e-3
+#: IPOPT's barrier parameter at the start of a tightening round with moving knots.
+_WARM_MU_INIT = 1e-4
+
+#: IPOPT's options for a tightening round with moving knots. The round starts from the last
+#: round's solution with a small barrier parameter, but with IPOPT's own initialisation of the
+#: slacks and multipliers (pushed 1e-2 into the bounds, least-squares multipliers). From the
+#: last multipliers with the slacks pushed only 1e-9 into the bounds (``warm_start_init_point``
+#: with barrier 1e-3, as before) the first steps were long and cut short (norm 1e5, alpha
+#: 1e-4), and a round took 50-135 iterations instead of 10-30, at times wandering off to
+#: another local optimum (docs/benchmarks.md, NLP section). With
+#: ``"ipopt.warm_start_init_point": "yes"`` here a round also starts from the last multipliers.
+_WARM_ROUND: dict[str, Any] = {"ipopt.mu_init": _WARM_MU_INIT}
+
+#: Moving knots: the first solve has the extra limit points of the fixed placement it starts
+#: from switched on (``SolverStats.probes`` of that design), where the knots start. A
+#: tightening round adds points only in other segments, and one was usually needed there
+#: again: welding quintic 3 rounds before, 2 with them.
+_START_PROBES = True
+
+
+def _warm_multipliers() -> bool:
+    """Whether a tightening round with moving knots starts from the last multipliers."""
+    return _WARM_ROUND.get("ipopt.warm_start_init_point") == "yes"
+
 
 #: How the design NLP's functions are evaluated, for fixed and for moving knots: "mx"
 #: (CasADi's MX virtual machine over the mapped SX pieces), "sx" (expanded to one SX graph,
@@ -1476,7 +1495,10 @@ def _block_solver(
         )
     xm, pm = ca.MX.sym("x", xs.numel()), ca.MX.sym("p", ps.numel())
     lf, lg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", sum(gi.numel() for gi in g_sx))
-    values = terms(xm, pm)
+    # f and g as functions of their own: an MX call of ``terms`` evaluates all its outputs,
+    # so the gradient would evaluate every constraint and the Jacobian the objective too.
+    f_fn = ca.Function("design_f", [xs, ps], [f_sx], ["x", "p"], ["f"])
+    g_fn = ca.Function("design_g", [xs, ps], [ca.vertcat(*g_sx)], ["x", "p"], ["g"])
     grad_f, hess_f = derivatives["objective"]
     jac = [derivatives[k][0](xm, pm) for k in keys]
     hess = hess_f(xm, pm, lf)
@@ -1487,9 +1509,9 @@ def _block_solver(
             hess = hess + derivatives[key][1](xm, pm, lg[start : start + size])
         start += size
     fns = {
-        "grad_f": ca.Function("nlp_grad_f", [xm, pm], [values[0], grad_f(xm, pm)],
+        "grad_f": ca.Function("nlp_grad_f", [xm, pm], [f_fn(xm, pm), grad_f(xm, pm)],
                               ["x", "p"], ["f", "grad_f_x"]),
-        "jac_g": ca.Function("nlp_jac_g", [xm, pm], [ca.vertcat(*values[1:]), ca.vertcat(*jac)],
+        "jac_g": ca.Function("nlp_jac_g", [xm, pm], [g_fn(xm, pm), ca.vertcat(*jac)],
                              ["x", "p"], ["g", "jac_g_x"]),
         "hess_lag": ca.Function("nlp_hess_l", [xm, pm, lf, lg], [hess],
                                 ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
@@ -1533,6 +1555,7 @@ def _solve_design(
     Q0: np.ndarray,
     *,
     free_knots: bool,
+    probes0: Sequence[tuple[int, float]] = (),
 ) -> tuple[np.ndarray, np.ndarray, float, SolverStats]:
     """Solve the design NLP from (tau0, Q0); knot times free within their parts if asked.
 
@@ -1541,20 +1564,24 @@ def _solve_design(
     NLP is solved again from the last solution with the extra limit point of each offending
     segment switched on at its worst instant (for fixed knots the NLP is not rebuilt: those
     points are parameters; for moving knots it is built again with them, re-using the
-    derivative functions of every other block, and warm-started from the last round's
-    solution and multipliers); where a limit is
+    derivative functions of every other block, and started from the last round's solution
+    with IPOPT's options :data:`_WARM_ROUND`); ``probes0`` are extra limit points switched
+    on from the first solve (moving knots: those of the fixed design it starts from,
+    :data:`_START_PROBES`); where a limit is
     still exceeded in a segment that already has such a point, that joint's limit is scaled
     by ``(1 - 1e-3) / ratio``.
     At most ``[design.solver].limit_rounds`` such rounds.
     """
     spec = model.spec
     n = spec.n_joints
-    nlp = _design_nlp(model, layout, tau0, Q0, free_knots=free_knots)
+    probes: list[tuple[int, float]] = list(probes0)
+    nlp = _design_nlp(
+        model, layout, tau0, Q0, free_knots=free_knots, probe_segments=[m for m, _ in probes]
+    )
     f0 = float(nlp.objective_fn(nlp.x0, nlp.p))
     factors = {
         key: np.ones(n) for key, _, _ in _LIMIT_KEYS if getattr(spec.design.limits, key) is not None
     }
-    probes: list[tuple[int, float]] = []
     x = nlp.x0
     lam = None
     iterations, wall, rounds = 0, 0.0, 0
@@ -1579,15 +1606,15 @@ def _solve_design(
                 factors[k][over] *= (1.0 - 1e-3) / r[over]
         probes += new
         if not nlp.parametric and (new or not nlp.warm):
-            # Moving knots: the next round is an NLP with the new extra limit points,
-            # warm-started from this one.
+            # Moving knots: the next round is an NLP with the new extra limit points, started
+            # from this one's solution (:data:`_WARM_ROUND`).
             last = nlp
             nlp = _design_nlp(
                 model, layout, tau0, Q0, free_knots=free_knots,
                 probe_segments=[m for m, _ in probes], warm=True, reuse=nlp,
             )
-            lam = nlp.multipliers_from(last)
-        elif nlp.warm:
+            lam = nlp.multipliers_from(last) if _warm_multipliers() else None
+        elif nlp.warm and _warm_multipliers():
             lam = (nlp.lam_x, nlp.lam_g)
         x = xopt
         rounds += 1
@@ -1606,6 +1633,7 @@ def _solve_design(
         initial_objective=f0,
         message=message,
         limit_rounds=rounds,
+        probes=tuple(probes),
     )
     return tau, Q, sigma, stats
 
@@ -1860,7 +1888,12 @@ def design_reference(
         if solve:
             if start is None:
                 _check_limits_feasible(spec, layout, Q0)
-            tau0, Q0, sigma, stats = _solve_design(model, layout, tau0, Q0, free_knots=free)
+            probes0 = () if start is None or start.solver is None or not _START_PROBES else (
+                start.solver.probes
+            )
+            tau0, Q0, sigma, stats = _solve_design(
+                model, layout, tau0, Q0, free_knots=free, probes0=probes0
+            )
             if not stats.success and raise_on_failure:
                 if stats.status == "NonIpopt_Exception_Thrown":
                     stats = dataclasses.replace(stats, message=(

@@ -309,10 +309,15 @@ def test_dense_limit_check_is_tightened_until_it_holds(tmp_path):
         _tight_acceleration(tmp_path, "limit_rounds = 0"), "improved", placement="nonuniform"
     )
     assert loose.max_limit_ratio > 1.05 and not loose.limits_met
+    assert loose.solver.probes == ()
     spec = _tight_acceleration(tmp_path)
     d = design_reference(spec, "improved", placement="nonuniform")
     assert d.solver.success and d.solver.limit_rounds >= 1
     assert d.max_limit_ratio <= 1.0 + 1e-6 and d.limits_met
+    # The design records its extra limit points: one segment each, inside the segment.
+    segments = [m for m, _ in d.solver.probes]
+    assert segments and len(set(segments)) == len(segments)
+    assert all(0 <= m < d.knot_times.size - 1 and 0.0 <= s <= 1.0 for m, s in d.solver.probes)
     # Independent dense check on a finer grid than the design's (0.1 ms).
     t = np.linspace(0.0, d.duration_s, 60001)
     assert np.max(np.abs(d.trajectory(t, 2))) <= 8.0 * (1 + 1e-4)
@@ -553,27 +558,88 @@ def test_moving_knot_nlp_is_sparse(tmp_path):
     assert hess.nnz() < 0.2 * n_x**2
 
 
-@pytest.mark.slow
-def test_moving_knot_rounds_are_warm_started(tmp_path, monkeypatch):
-    # A tightening round with moving knots starts IPOPT from the last round's solution and
-    # multipliers (warm start), and the design still meets the limits on the dense grid.
+class _FirstFreeSolve(Exception):
+    pass
+
+
+def test_optimized_placement_starts_with_the_extra_limit_points_of_its_start(
+    tmp_path, monkeypatch
+):
+    # The knot-moving NLP's first solve has the extra limit points of the fixed design it
+    # starts from switched on (rcopt.trajectory._START_PROBES), in the same segments at the
+    # same fractions.
     from rcopt import trajectory
 
-    calls: list[tuple[bool, bool, bool]] = []
+    spec = _tight_acceleration(tmp_path)
+    starts = [design_reference(spec, "improved", placement=p) for p in ("nonuniform", "uniform")]
+    best = min(starts, key=lambda d: d.objective.total)
+    assert best.solver.probes
+    seen = []
+
+    def first_free(self, x0, factors, probes=(), lam=None):
+        assert self.free_knots
+        seen.append((tuple(probes), tuple(int(m) for m in self.probe_segments)))
+        raise _FirstFreeSolve
+
+    monkeypatch.setattr(trajectory._DesignNLP, "solve", first_free)
+    with pytest.raises(_FirstFreeSolve):
+        design_reference(spec, "improved", placement="optimized", reuse=starts)
+    assert seen == [(best.solver.probes, tuple(sorted(m for m, _ in best.solver.probes)))]
+    monkeypatch.setattr(trajectory, "_START_PROBES", False)
+    seen.clear()
+    with pytest.raises(_FirstFreeSolve):
+        design_reference(spec, "improved", placement="optimized", reuse=starts)
+    assert seen == [((), ())]
+
+
+_PREVIOUS_ROUND = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.mu_init": 1e-3,
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+}
+
+
+@pytest.mark.slow
+def test_moving_knot_rounds_start_from_the_last_solution(tmp_path, monkeypatch):
+    # A tightening round with moving knots starts IPOPT from the last round's solution with a
+    # small barrier parameter and IPOPT's own slacks and multipliers (_WARM_ROUND): the same
+    # design as from the last multipliers with the slacks pushed 1e-9 into the bounds (the
+    # options before), in fewer iterations; both meet the limits on the dense grid.
+    from rcopt import trajectory
+
+    calls: list[tuple[bool, bool, bool, np.ndarray, np.ndarray]] = []
     solve = trajectory._DesignNLP.solve
 
     def recording(self, x0, factors, probes=(), lam=None):
-        calls.append((self.free_knots, self.warm, lam is not None))
-        return solve(self, x0, factors, probes, lam)
+        out = solve(self, x0, factors, probes, lam)
+        if self.free_knots:
+            calls.append((self.warm, lam is not None, int(out[2]["iter_count"]), x0, out[0]))
+        return out
 
     monkeypatch.setattr(trajectory._DesignNLP, "solve", recording)
+    monkeypatch.setattr(trajectory, "_START_PROBES", False)
     spec = _tight_acceleration(tmp_path)
-    d = design_reference(spec, "improved", placement="optimized")
-    assert d.solver.success and d.limits_met
-    free = [c for c in calls if c[0]]
-    assert len(free) == d.solver.limit_rounds + 1 >= 2
-    assert free[0] == (True, False, False)
-    assert all(c == (True, True, True) for c in free[1:])
+    starts = [design_reference(spec, "improved", placement=p) for p in ("nonuniform", "uniform")]
+    designs, rounds = {}, {}
+    for name, options in (("new", trajectory._WARM_ROUND), ("previous", _PREVIOUS_ROUND)):
+        monkeypatch.setattr(trajectory, "_WARM_ROUND", options)
+        calls.clear()
+        d = designs[name] = design_reference(spec, "improved", placement="optimized", reuse=starts)
+        assert d.solver.success and d.limits_met
+        assert len(calls) == d.solver.limit_rounds + 1 >= 2
+        assert calls[0][:2] == (False, False)
+        assert all(c[0] and c[1] == (name == "previous") for c in calls[1:])
+        # each round starts from the last one's solution
+        assert all(
+            np.array_equal(b[3], a[4]) for a, b in zip(calls[:-1], calls[1:], strict=True)
+        )
+        rounds[name] = sum(c[2] for c in calls[1:])
+    new, previous = designs["new"], designs["previous"]
+    assert new.objective.total == pytest.approx(previous.objective.total, rel=1e-7)
+    np.testing.assert_allclose(new.knot_times, previous.knot_times, atol=1e-5)
+    assert rounds["new"] < rounds["previous"]
 
 
 # ------------------------------------------------------------------------------------------
