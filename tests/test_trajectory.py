@@ -403,9 +403,9 @@ def test_comparing_placements_costs_one_solve_per_placement(tmp_path, monkeypatc
     calls: list[bool] = []
     solve = trajectory._solve_design
 
-    def counting(model, layout, tau0, Q0, *, free_knots):
+    def counting(model, layout, tau0, Q0, *, free_knots, **kwargs):
         calls.append(free_knots)
-        return solve(model, layout, tau0, Q0, free_knots=free_knots)
+        return solve(model, layout, tau0, Q0, free_knots=free_knots, **kwargs)
 
     monkeypatch.setattr(trajectory, "_solve_design", counting)
     used = design_reference(spec, "cubic", placement="nonuniform")
