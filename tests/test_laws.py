@@ -554,3 +554,108 @@ def test_model_law_reads_only_measurements(monkeypatch):
     np.testing.assert_array_equal(seen[0].e, setup.q_r - first.q_m)
     np.testing.assert_array_equal(seen[0].tau_hat, first.tau_hat)
     assert np.max(np.abs(first.tau_hat - first.tau_d)) > 1e-3  # truth and estimate differ
+
+
+# -- the gradient law's products at one point: the tape ---------------------------------------
+
+def _gradient_law(painting, short, **changes):
+    spec = with_ilc(painting, law="gradient", **changes)
+    return learning_law(dataclasses.replace(short, spec=spec), backend="vm")
+
+
+def _point(law, rng):
+    from rcopt.learning import TrialPoint
+
+    shape = (law.n_samples, 2)
+    return (TrialPoint(x0=law.x0, d=0.5 * rng.standard_normal(shape), stages=law.stages,
+                       params=law.params), 2.0 * rng.standard_normal(shape))
+
+
+def test_tape_products_equal_the_vjp_the_jvp_and_finite_differences(painting, short):
+    """vjp_and_tape / jvp_from_tape (the derivative sweeps from the forward sweep's tape, no
+    primal step computed again) give the products of vjp and jvp at the same point to
+    round-off, and J v agrees with central differences of the trial map."""
+    law = _gradient_law(painting, short, step_rule="line-search")
+    tm = law.trial_map
+    assert tm.n_tape > 0  # the law built the tape sweeps when it was made
+    rng = np.random.default_rng(21)
+    pt, u = _point(law, rng)
+    w, v = rng.standard_normal(u.shape), rng.standard_normal(u.shape)
+    g, tape = tm.vjp_and_tape(pt, u, w)
+    g_ref = tm.vjp(pt, u, w)
+    np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-12 * np.abs(g_ref).max())
+    np.testing.assert_allclose(tape.states, tm.states(pt, u), rtol=0, atol=1e-12)
+    jv = tm.jvp_from_tape(pt, u, tape, v)
+    jv_ref = tm.jvp(pt, u, v)
+    np.testing.assert_allclose(jv, jv_ref, rtol=0, atol=1e-12 * np.abs(jv_ref).max())
+    h = 1e-4
+    fd = (tm.error(pt, u + h * v) - tm.error(pt, u - h * v)) / (2 * h)
+    np.testing.assert_allclose(jv, fd, rtol=0, atol=1e-6 * np.abs(fd).max())
+    assert np.vdot(jv, w) == pytest.approx(np.vdot(v, g), rel=1e-11)  # <J v, w> = <v, J^T w>
+    with pytest.raises(InputError, match="tape has states"):
+        tm.jvp_from_tape(pt, u, dataclasses.replace(tape, values=tape.values[:, 1:]), v)
+
+
+def test_inverse_hessian_sweep_equals_the_norm_optimal_feedforward(painting, short):
+    """The preconditioner's own sweep (e = 0, u_l = 0 written out) gives the value of
+    NormOptimalSolver.apply_inverse_hessian, the general feed-forward, to round-off."""
+    law = _gradient_law(painting, short, step_rule="line-search",
+                        preconditioner="model-inverse")
+    pre = law.preconditioner
+    rng = np.random.default_rng(22)
+    pt, u = _point(law, rng)
+    gains = pre.gains(pt, u, law.preconditioner_q_e, law.preconditioner_r, 0.0)
+    for _ in range(2):  # the second call reuses the reversed tables of the same gains
+        g = rng.standard_normal(u.shape)
+        ref = pre.apply_inverse_hessian(gains, g)
+        np.testing.assert_allclose(law._inverse_hessian.apply(gains, g), ref, rtol=0,
+                                   atol=1e-11 * np.abs(ref).max())
+    with pytest.raises(InputError, match="g has shape"):
+        law._inverse_hessian.apply(gains, g[1:])
+
+
+@pytest.mark.parametrize("changes", [
+    dict(step_rule="line-search"),
+    dict(step_rule="conjugate"),
+    dict(step_rule="line-search", preconditioner="model-inverse"),
+    dict(step_rule="conjugate", preconditioner="model-inverse"),
+    dict(step_rule="conjugate", preconditioner="model-inverse", adjoint_around="first-trial"),
+], ids=["line-search", "conjugate", "line-search-pre", "conjugate-pre", "conjugate-pre-first"])
+def test_line_search_updates_equal_their_formula(painting, short, changes):
+    """Three updates of each line-search option equal the law's formula evaluated with the
+    trial map's plain products (vjp, jvp at the point; apply_inverse_hessian), to 1e-9
+    relative: the tape and the preconditioner's sweep change the cost, not the update."""
+    from rcopt.learning._operator import inner
+
+    law = _gradient_law(painting, short, **changes)
+    tm, pre = law.trial_map, law.preconditioner
+    rng = np.random.default_rng(23)
+    s = law.initial_state(law.n_samples)
+    gains = g_prev = z_prev = p_prev = None
+    for _ in range(3):
+        pt, _ = _point(law, rng)
+        e = 1e-3 * rng.standard_normal(s.u_l.shape)
+        u = s.u_l
+        if pre is not None and gains is None:
+            gains = pre.gains(pt, u, law.preconditioner_q_e, law.preconditioner_r, 0.0)
+        first = law.adjoint_around == "first trial"
+        g = pre.vjp_from_gains(gains, e) if first else tm.vjp(pt, u, e)
+        z = g if pre is None else pre.apply_inverse_hessian(gains, g)
+        p = z
+        if law.step_rule == "conjugate" and p_prev is not None:
+            p = z + max(0.0, inner(g - g_prev, z) / inner(g_prev, z_prev)) * p_prev
+            if not inner(g, p) > 0.0:
+                p = z
+        Gp = pre.jvp_from_gains(gains, p) if first else tm.jvp(pt, u, p)
+        beta = law.step_fraction * inner(g, p) / inner(Gp, Gp)
+        s = law.update(s, _trial_data(e, u, pt.d))
+        assert s.step_size == pytest.approx(beta, rel=1e-9)
+        np.testing.assert_allclose(s.u_l, u - beta * p, rtol=0,
+                                   atol=1e-9 * np.abs(beta * p).max())
+        g_prev, z_prev, p_prev = g, z, p
+
+
+def _trial_data(e, u, d):
+    from rcopt.learning import TrialData
+
+    return TrialData(e=e, de=np.zeros_like(e), u_l=u, tau_hat=d)

@@ -50,7 +50,7 @@ from rcopt._native import compile_and_load
 from rcopt._validation import check_choice
 from rcopt.errors import BuildError, CompilerNotFoundError, InputError
 
-__all__ = ["RolloutLike", "TrialPoint", "TrialMap", "LTVLinearisation"]
+__all__ = ["RolloutLike", "TrialPoint", "TrialMap", "LTVLinearisation", "TrialTape"]
 
 #: Flags for the derivative code (those of the rollout).
 CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
@@ -60,6 +60,120 @@ CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
 #: (3e-15 of their largest entry on painting).
 SWEEP_CFLAGS = (*CFLAGS, "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math",
                 "-freciprocal-math", "-fno-math-errno")
+
+
+#: Operations a derivative sweep recomputes rather than reads from the tape (a few cycles
+#: each, against the store and the load of a tape entry); the others (sin, cos, division,
+#: square root, ...) are computed once, in the forward sweep.
+_CHEAP_OPS = frozenset((ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_NEG, ca.OP_SQ, ca.OP_TWICE,
+                        ca.OP_ASSIGN))
+
+
+def _split_at_tape(
+    fun: ca.Function, seeds: set[int], derivative_outputs: set[int]
+) -> tuple[list[ca.SX], list[ca.SX], list[ca.SX], list[ca.SX], list[ca.SX]]:
+    """Split an SX function with primal and derivative outputs at its tape.
+
+    ``fun``'s algorithm is replayed instruction by instruction. A node is *active* when it
+    depends on an input in ``seeds`` (the seeds of the derivatives: adjoints, tangents),
+    *primal* when it depends on none. The tape is the set of primal operations other than
+    :data:`_CHEAP_OPS` that the derivative outputs need (e.g. cos(q) for the tangent of
+    sin(q)), found backwards from them through the cheap primal operations, which the
+    derivative functions recompute. Stored by a forward sweep, the tape lets the derivative
+    sweeps run without the primal step's expensive operations. The operations and their
+    order are ``fun``'s, so the values are its values.
+
+    Returns
+    -------
+    inputs : list of casadi.SX
+        Fresh symbols, one per input of ``fun``.
+    tape : list of casadi.SX
+        The tape's primal expressions in ``inputs`` (scalars).
+    tape_symbols : list of casadi.SX
+        One scalar symbol per tape entry.
+    primal_outputs : list of casadi.SX
+        Each output of ``fun`` in ``inputs`` (the replayed function).
+    derivative_outputs : list of casadi.SX
+        Each output of ``fun`` in ``inputs`` and ``tape_symbols``, with no operation outside
+        :data:`_CHEAP_OPS` but the derivatives' own.
+    """
+    inputs = [ca.SX.sym(fun.name_in(i), fun.sparsity_in(i)) for i in range(fun.n_in())]
+    n_instr = fun.n_instructions()
+    ops = [fun.instruction_id(k) for k in range(n_instr)]
+    ins = [fun.instruction_input(k) for k in range(n_instr)]
+    outs = [fun.instruction_output(k) for k in range(n_instr)]
+    leaf = (ca.OP_INPUT, ca.OP_CONST)
+    # pass 1: the instruction each operand comes from, and active or not
+    slot: dict[int, int] = {}
+    active = [False] * n_instr
+    srcs: list[list[int]] = [[] for _ in range(n_instr)]
+    roots = []
+    for k, op in enumerate(ops):
+        if op == ca.OP_OUTPUT:
+            if outs[k][0] in derivative_outputs:
+                roots.append(slot[ins[k][0]])
+            continue
+        if op == ca.OP_INPUT:
+            active[k] = ins[k][0] in seeds
+        elif op != ca.OP_CONST:
+            srcs[k] = [slot[i] for i in ins[k]]
+            active[k] = any(active[i] for i in srcs[k])
+        slot[outs[k][0]] = k
+    # backwards from the derivative outputs: expensive primal nodes go on the tape
+    seen = set()
+    on_tape = set()
+    stack = list(roots)
+    while stack:
+        k = stack.pop()
+        if k in seen:
+            continue
+        seen.add(k)
+        if ops[k] in leaf:
+            continue
+        if not active[k] and ops[k] not in _CHEAP_OPS:
+            on_tape.add(k)
+            continue
+        stack.extend(srcs[k])
+    order = sorted(on_tape)
+    tape_index = {k: j for j, k in enumerate(order)}
+    tape_symbols = [ca.SX.sym(f"tape_{j}") for j in range(len(order))]
+    # pass 2: every node's primal value, and its value with the tape entries read
+    primal: dict[int, Any] = {}
+    deriv: dict[int, Any] = {}
+    res_p = [[ca.SX(0)] * fun.nnz_out(i) for i in range(fun.n_out())]
+    res_d = [[ca.SX(0)] * fun.nnz_out(i) for i in range(fun.n_out())]
+    tape: list[Any] = [None] * len(order)
+    for k, op in enumerate(ops):
+        if op == ca.OP_OUTPUT:
+            res_p[outs[k][0]][outs[k][1]] = primal[ins[k][0]]
+            res_d[outs[k][0]][outs[k][1]] = deriv[ins[k][0]]
+            continue
+        if op == ca.OP_INPUT:
+            vp = vd = inputs[ins[k][0]].nz[ins[k][1]]
+        elif op == ca.OP_CONST:
+            vp = vd = ca.SX(fun.instruction_constant(k))
+        else:
+            a = [primal[i] for i in ins[k]]
+            vp = ca.SX.unary(op, a[0]) if len(a) == 1 else ca.SX.binary(op, a[0], a[1])
+            if k in tape_index:
+                vd = tape_symbols[tape_index[k]]
+                tape[tape_index[k]] = vp
+            else:
+                b = [deriv[i] for i in ins[k]]
+                vd = ca.SX.unary(op, b[0]) if len(b) == 1 else ca.SX.binary(op, b[0], b[1])
+        primal[outs[k][0]] = vp
+        deriv[outs[k][0]] = vd
+
+    def shaped(res: list[list[Any]]) -> list[ca.SX]:
+        out = []
+        for i, nz in enumerate(res):
+            m = ca.SX(fun.sparsity_out(i))
+            for j, v in enumerate(nz):
+                m.nz[j] = v
+            out.append(m)
+        return out
+
+    return inputs, tape, tape_symbols, shaped(res_p), shaped(res_d)
 
 
 class RolloutLike(Protocol):
@@ -104,6 +218,18 @@ class LTVLinearisation:
     """Output map d e(t_k) / d x_k, shape (N + 1, n_joints, nx)."""
 
 
+@dataclass(frozen=True, kw_only=True)
+class TrialTape:
+    """What one forward sweep of the model's trial keeps for the derivative sweeps at the same
+    point (:meth:`TrialMap.vjp_and_tape`, :meth:`TrialMap.jvp_from_tape`)."""
+
+    states: np.ndarray
+    """The model's states (q, dq, z) at the samples, shape (N + 1, nx)."""
+    values: np.ndarray
+    """Per step k, the primal values of the RK4 step that its tangent and adjoint read,
+    shape (N, n_tape)."""
+
+
 class TrialMap:
     """The model's trial map u_l -> e with forward, JVP, VJP and linearisation.
 
@@ -130,10 +256,20 @@ class TrialMap:
     jvp_states_function : casadi.Function
         ``trial_jvp_states(x, u_l, d, stages, params, du) -> Jdu``: the JVP given the states
         x of the trial (from ``trial_vjp`` at the same point), without the forward sweep.
+    tape_function, vjp_tape_function, jvp_tape_function : casadi.Function
+        After :meth:`enable_tape`: ``trial_tape(x0, u_l, d, stages, params) -> (x, tape)``
+        (x of shape (nx, N + 1), tape (n_tape, N)), ``trial_vjp_tape(tape_rev, x_rev,
+        held_rev, stages_rev, params, x_N, held_N, stage_end, w_N, w_rev) -> JTw_rev`` (the
+        reverse sweep, steps N - 1 .. 0) and ``trial_jvp_tape(tape, x, u_l, d, stages, params,
+        du) -> Jdu``: the products of :meth:`vjp_and_tape` and :meth:`jvp_from_tape`.
+    n_tape : int
+        Values per step on the tape (0 before :meth:`enable_tape`).
     backend : str
         What is used: ``"compiled"`` or ``"vm"``.
     build_s : float
         Time to build (and on a cache miss compile), s.
+    tape_build_s : float
+        Time :meth:`enable_tape` took, s.
 
     Examples
     --------
@@ -227,6 +363,10 @@ class TrialMap:
             "trial_vjp", [*args, w], [e, JTw, X.T], [*names, "w"], ["e", "JTw", "x"]
         )
         self.linearisation_function = self._build_linearisation(rollout, args, names, X, e)
+        self._tape_parts = (rollout, backend, step, jvp_step, vjp_step)
+        self.n_tape = 0
+        self._tape_funs: tuple[ca.Function, ca.Function, ca.Function] | None = None
+        self.tape_build_s = 0.0
 
         funs = [self.forward_function, self.jvp_function, self.vjp_function,
                 self.linearisation_function, self.jvp_states_function]
@@ -283,6 +423,127 @@ class TrialMap:
             ["x", "held", "stages", "params"], ["x_next", "e"], {"cse": True},
         )
         return jvp, vjp, step
+
+    def enable_tape(self) -> None:
+        """Build (once; compiled as the other functions) :attr:`tape_function`,
+        :attr:`vjp_tape_function` and :attr:`jvp_tape_function`, the sweeps of
+        :meth:`vjp_and_tape` and :meth:`jvp_from_tape`. A law that takes a VJP and then a JVP
+        at one point calls this when it is made, so that the build is not in its first
+        update.
+
+        ``trial_tape`` is the forward sweep that also stores, per step, the primal values the
+        step's adjoint and tangent read (:func:`_split_at_tape`: 102 on painting, of which
+        the partial derivatives such as cos(q) for sin(q)); ``trial_vjp_tape`` and
+        ``trial_jvp_tape`` then run the derivative operations only, where ``trial_vjp`` and
+        ``trial_jvp_states`` compute the primal step again in each (its sines, cosines and
+        divisions are most of a sweep's time). The reverse sweep takes its inputs in reverse
+        time order, reversed by numpy (reversing inside the generated code goes through an
+        index table per entry and costs more than the sweep). The operations are the same
+        ones, so the products agree with :meth:`vjp` and :meth:`jvp` to round-off."""
+        if self._tape_funs is not None:
+            return
+        t0 = time.perf_counter()
+        rollout, _, _, jvp_step, vjp_step = self._tape_parts
+        tstep, tvjp, tjvp = self._build_taped_step(rollout)
+        n, nx, N, m3 = self.n_joints, self.nx, self.n_steps, self._stage_width
+        n_tape = tstep.size1_out(1)
+        x0 = ca.MX.sym("x0", nx)
+        u = ca.MX.sym("u_l", N + 1, n)
+        d = ca.MX.sym("d", N + 1, n)
+        stages = ca.MX.sym("stages", m3, N)
+        params = ca.MX.sym("params", self._n_params)
+        held_cols = ca.horzcat(u, d).T
+        X_next, T = tstep.mapaccum("trial_tape_steps", N, [0], [0])(
+            x0, held_cols[:, :N], stages, params)
+        forward = ca.Function(
+            "trial_tape", [x0, u, d, stages, params], [ca.horzcat(x0, X_next), T],
+            ["x0", "u_l", "d", "stages", "params"], ["x", "tape"],
+        )
+        # reverse sweep, inputs in reverse time order: column j is step N - 1 - j
+        tape_rev = ca.MX.sym("tape_rev", n_tape, N)
+        x_rev = ca.MX.sym("x_rev", nx, N)
+        held_rev = ca.MX.sym("held_rev", 2 * n, N)
+        stages_rev = ca.MX.sym("stages_rev", m3, N)
+        w_rev = ca.MX.sym("w_rev", n, N)
+        x_N, held_N = ca.MX.sym("x_N", nx), ca.MX.sym("held_N", 2 * n)
+        stage_end, w_N = ca.MX.sym("stage_end", m3), ca.MX.sym("w_N", n)
+        lam_N, _ = vjp_step(x_N, held_N, stage_end, params, ca.DM.zeros(nx), w_N)
+        _, G_rev = tvjp.mapaccum("trial_vjp_tape_sweep", N, [5], [0])(
+            tape_rev, x_rev, held_rev, stages_rev, params, lam_N, w_rev)
+        vjp = ca.Function(
+            "trial_vjp_tape",
+            [tape_rev, x_rev, held_rev, stages_rev, params, x_N, held_N, stage_end, w_N,
+             w_rev], [G_rev],
+            ["tape_rev", "x_rev", "held_rev", "stages_rev", "params", "x_N", "held_N",
+             "stage_end", "w_N", "w_rev"], ["JTw_rev"],
+        )
+        # tangent sweep in time order
+        du = ca.MX.sym("du", N + 1, n)
+        tape = ca.MX.sym("tape", n_tape, N)
+        x_in = ca.MX.sym("x", nx, N + 1)
+        end = stages[2 * m3 // 3 :, N - 1]
+        dX, dE = tjvp.mapaccum("trial_jvp_tape_sweep", N, [0], [0])(
+            ca.DM.zeros(nx), tape, x_in[:, :N], held_cols[:, :N], stages, params,
+            du[:N, :].T)
+        _, dE_N = jvp_step(dX[:, N - 1], x_in[:, N], held_cols[:, N],
+                           ca.vertcat(end, end, end), params, ca.DM.zeros(n))
+        jvp = ca.Function(
+            "trial_jvp_tape", [tape, x_in, u, d, stages, params, du],
+            [ca.horzcat(dE, dE_N).T],
+            ["tape", "x", "u_l", "d", "stages", "params", "du"], ["Jdu"],
+        )
+        self.tape_function, self.vjp_tape_function, self.jvp_tape_function = forward, vjp, jvp
+        funs = [forward, vjp, jvp]
+        if self.backend == "compiled":
+            funs = [compile_and_load(f, SWEEP_CFLAGS, purpose="compile the trial map",
+                                     alternative="use backend='vm'")[0] for f in funs]
+        self._tape_funs = (funs[0], funs[1], funs[2])
+        self.n_tape = n_tape
+        self.tape_build_s = time.perf_counter() - t0
+
+    def _build_taped_step(
+        self, rollout: RolloutLike
+    ) -> tuple[ca.Function, ca.Function, ca.Function]:
+        """The RK4 step (x_{k+1}) with its tape, and its adjoint and tangent (those of
+        :meth:`_build_step_derivatives`) reading the tape: :func:`_split_at_tape` of one
+        CSE'd function with the step, its adjoint and its tangent."""
+        n, nx, m3 = self.n_joints, self.nx, self._stage_width
+        xs = ca.SX.sym("x", nx)
+        acc = ca.SX.sym("acc", rollout.step.size1_in(1))
+        held = ca.SX.sym("held", 2 * n)
+        st = ca.SX.sym("stages", m3)
+        par = ca.SX.sym("params", self._n_params)
+        x_next, _, sig = rollout.step(xs, acc, held, st, par)
+        e = sig[:n]
+        dx, du = ca.SX.sym("dx", nx), ca.SX.sym("du", n)
+        lam, w = ca.SX.sym("lam_next", nx), ca.SX.sym("w", n)
+        u = held[:n]
+        tangent = ca.jtimes(ca.vertcat(x_next, e), ca.vertcat(xs, u), ca.vertcat(dx, du))
+        grad = ca.gradient(ca.dot(x_next, lam) + ca.dot(e, w), ca.vertcat(xs, u))
+        both = ca.Function(
+            "step_all", [xs, held, st, par, lam, w, dx, du],
+            [ca.densify(x_next), ca.densify(grad[:nx]), ca.densify(grad[nx:]),
+             ca.densify(tangent[:nx]), ca.densify(tangent[nx:])], {"cse": True},
+        )
+        (xi, hi, si, pi, li, wi, dxi, dui), tape, tsym, prim, der = _split_at_tape(
+            both, {4, 5, 6, 7}, {1, 2, 3, 4})
+        tv = ca.vertcat(*tape) if tape else ca.SX(0, 1)
+        ts = ca.vertcat(*tsym) if tsym else ca.SX.sym("tape", 0)
+        step = ca.Function(
+            "model_step_tape", [xi, hi, si, pi], [prim[0], tv],
+            ["x", "held", "stages", "params"], ["x_next", "tape"], {"cse": True},
+        )
+        vjp = ca.Function(
+            "step_vjp_tape", [ts, xi, hi, si, pi, li, wi], [der[1], der[2]],
+            ["tape", "x", "held", "stages", "params", "lam_next", "w"], ["lam", "g"],
+            {"cse": True},
+        )
+        jvp = ca.Function(
+            "step_jvp_tape", [dxi, ts, xi, hi, si, pi, dui], [der[3], der[4]],
+            ["dx", "tape", "x", "held", "stages", "params", "du"], ["dx_next", "de"],
+            {"cse": True},
+        )
+        return step, vjp, jvp
 
     def _build_linearisation(
         self, rollout: RolloutLike, args: list, names: list, X: ca.MX, e: ca.MX
@@ -409,6 +670,52 @@ class TrialMap:
         x0, u, d, stages, params = self._args(point, u_l)
         return self._call(self._jvp_states, [np.ascontiguousarray(x.T), u, d, stages, params,
                                              self._vec("du", du)])[0].T
+
+    def vjp_and_tape(self, point: TrialPoint, u_l: Any, w: Any) -> tuple[np.ndarray,
+                                                                         TrialTape]:
+        """``(J^T w, tape)``: :meth:`vjp` (equal to round-off) by the forward sweep that keeps
+        the tape and the reverse sweep that reads it, and the tape for
+        :meth:`jvp_from_tape` at the same point (:meth:`enable_tape`)."""
+        funs = self._tape_sweeps()
+        N, n, m3 = self.n_steps, self.n_joints, self._stage_width
+        args = self._args(point, u_l)
+        wv = self._vec("w", w)  # (n, N + 1)
+        x, tape = self._call(funs[0], args)  # (N + 1, nx), (N, n_tape): one step per row
+        u_t, d_t, stages = args[1], args[2], args[3]  # (n, N + 1), (n, N + 1), (N, 3 m)
+        held = np.concatenate([u_t, d_t])  # (2 n, N + 1)
+        rev = slice(N - 1, None, -1)
+        g_rev = self._call(funs[1], [
+            np.ascontiguousarray(tape[::-1]), np.ascontiguousarray(x[rev]),
+            np.ascontiguousarray(held.T[rev]), np.ascontiguousarray(stages[::-1]), args[4],
+            np.ascontiguousarray(x[N]), np.ascontiguousarray(held[:, N]),
+            np.tile(stages[N - 1, 2 * m3 // 3 :], 3), np.ascontiguousarray(wv[:, N]),
+            np.ascontiguousarray(wv.T[rev])])[0]
+        g = np.zeros((N + 1, n))
+        g[:N] = g_rev[::-1]  # u_l(t_N) acts on nothing
+        return g, TrialTape(states=x, values=tape)
+
+    def jvp_from_tape(self, point: TrialPoint, u_l: Any, tape: TrialTape, du: Any
+                      ) -> np.ndarray:
+        """:meth:`jvp` at ``(point, u_l)`` from the tape of :meth:`vjp_and_tape` at the same
+        point: the tangent operations only (no primal step), equal to :meth:`jvp` to
+        round-off."""
+        funs = self._tape_sweeps()
+        N = self.n_steps
+        x = np.asarray(tape.states, dtype=float)
+        vals = np.asarray(tape.values, dtype=float)
+        if x.shape != (N + 1, self.nx) or vals.shape != (N, self.n_tape):
+            raise InputError(f"tape has states {x.shape} and values {vals.shape}; expected "
+                             f"({N + 1}, {self.nx}) and ({N}, {self.n_tape}) (a tape of "
+                             "vjp_and_tape on this trial map).")
+        _, u, d, stages, params = self._args(point, u_l)
+        return self._call(funs[2], [np.ascontiguousarray(vals), np.ascontiguousarray(x), u, d,
+                                    stages, params, self._vec("du", du)])[0].T
+
+    def _tape_sweeps(self) -> tuple[ca.Function, ca.Function, ca.Function]:
+        self.enable_tape()
+        if self._tape_funs is None:  # pragma: no cover - enable_tape sets it
+            raise RuntimeError("TrialMap.enable_tape did not build the tape sweeps.")
+        return self._tape_funs
 
     def linearise(self, point: TrialPoint, u_l: Any) -> LTVLinearisation:
         """The per-sample linearisation (A_k, B_k, C_k) around the model's trial at ``u_l``."""

@@ -71,31 +71,133 @@ trial map with Q_e = 1 and R = ``preconditioner_weight``, ``adjoint_around = "ea
 
 **Cost of an update.** ``"norm"``: one VJP, i.e. one forward sweep of the model's trial and
 one reverse sweep (compiled; the power method runs once, at the first update). The
-line-search rules around each trial add one JVP at the states the VJP's forward sweep
-returned (:meth:`~rcopt.learning.TrialMap.jvp_at_states`: a tangent sweep, no second forward
-sweep), and with a preconditioner one Riccati feed-forward sweep. With ``adjoint_around =
-"first trial"`` the products are the stored linearisation's (two LTV sweeps), cheaper than a
-trial. docs/learning.md measures each against the plant trial it updates.
+line-search rules around each trial need G^T e and then G p at the same point: the forward
+sweep keeps a tape of the step's expensive primal values (sines, cosines, divisions: the
+partial derivatives the adjoint and the tangent read), and the reverse sweep
+(:meth:`~rcopt.learning.TrialMap.vjp_and_tape`) and the tangent sweep
+(:meth:`~rcopt.learning.TrialMap.jvp_from_tape`) then compute no primal step again; with a
+preconditioner, one sweep of :class:`InverseHessianSweep` (the feed-forward recursion with
+e = 0, u_l = 0). With ``adjoint_around = "first trial"`` the products are the stored
+linearisation's (two LTV sweeps), cheaper than a trial. Every product equals the plain
+:meth:`~rcopt.learning.TrialMap.vjp`, :meth:`~rcopt.learning.TrialMap.jvp` and
+:meth:`~rcopt.learning.NormOptimalSolver.apply_inverse_hessian` to round-off.
+docs/learning.md measures each against the plant trial it updates.
 """
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
+from rcopt._native import compile_and_load
 from rcopt._validation import check_choice, check_scalar
-from rcopt.errors import InputError
+from rcopt.errors import BuildError, CompilerNotFoundError, InputError
 from rcopt.learning._interface import TrialData, check_signal, operating_disturbance
 from rcopt.learning._operator import NormEstimate, inner, operator_norm
-from rcopt.learning._trial_map import TrialMap, TrialPoint
+from rcopt.learning._trial_map import SWEEP_CFLAGS, TrialMap, TrialPoint
 from rcopt.learning.norm_optimal import NormOptimalGains, NormOptimalSolver
 
-__all__ = ["GradientState", "GradientILC", "STEP_RULES"]
+__all__ = ["GradientState", "GradientILC", "InverseHessianSweep", "STEP_RULES"]
 
 #: The step rules of :class:`GradientILC`.
 STEP_RULES = ("norm", "line-search", "conjugate")
+
+
+class InverseHessianSweep:
+    r""":math:`z = H^{-1}g`, :math:`H = G^TQ_eG + R + S` of a stored linearisation and its
+    Riccati gains (:class:`~rcopt.learning.NormOptimalGains`), the preconditioner of
+    :class:`GradientILC`: the value of
+    :meth:`~rcopt.learning.NormOptimalSolver.apply_inverse_hessian` (to round-off) by the
+    feed-forward recursion with e = 0 and u_l = 0 written for that case,
+
+    .. math::
+
+        v_k = B_k^T p_{k+1} + g_k, \quad p_k = A_k^T p_{k+1} + K_k^T v_k, \quad
+        p_N = 0; \qquad \delta x_{k+1} = A_k\delta x_k + B_k(K_k\delta x_k - H_{uu,k}^{-1}v_k),
+        \quad z_k = H_{uu,k}^{-1}v_k - K_k\delta x_k,
+
+    (:math:`(A_k + B_kK_k)^Tp = A_k^Tp + K_k^TB_k^Tp`), and :math:`z_N = g_N/(r + s)`. The
+    backward pass reads the tables in reverse time order, reversed once per set of gains
+    (reversing inside the generated code costs more than the sweep). One compiled call.
+    """
+
+    def __init__(self, n_joints: int, nx: int, n_steps: int, *, backend: str = "auto"
+                 ) -> None:
+        check_choice("backend", backend, ("auto", "compiled", "vm"))
+        n, N = int(n_joints), int(n_steps)
+        self.n_joints, self.nx, self.n_steps = n, int(nx), N
+        nx = self.nx
+        p, a, b = ca.SX.sym("p_next", nx), ca.SX.sym("A", nx * nx), ca.SX.sym("B", nx * n)
+        kv, hv, g = ca.SX.sym("K", n * nx), ca.SX.sym("Hinv", n * n), ca.SX.sym("g", n)
+        A, B = ca.reshape(a, nx, nx), ca.reshape(b, nx, n)
+        K, H = ca.reshape(kv, n, nx), ca.reshape(hv, n, n)
+        v = B.T @ p + g
+        back = ca.Function("inverse_hessian_backward_step", [p, a, b, kv, hv, g],
+                           [A.T @ p + K.T @ v, H @ v],
+                           ["p_next", "A", "B", "K", "Hinv", "g"], ["p", "Hinv_v"],
+                           {"cse": True})
+        dx, hvk = ca.SX.sym("dx", nx), ca.SX.sym("Hinv_v", n)
+        du = K @ dx - hvk
+        fwd = ca.Function("inverse_hessian_forward_step", [dx, a, b, kv, hvk],
+                          [A @ dx + B @ du, -du], ["dx", "A", "B", "K", "Hinv_v"],
+                          ["dx_next", "z"], {"cse": True})
+        tables = [ca.MX.sym(name, rows, N) for name, rows in
+                  (("A", nx * nx), ("B", nx * n), ("K", n * nx))]
+        rev = [ca.MX.sym(f"{name}_rev", rows, N) for name, rows in
+               (("A", nx * nx), ("B", nx * n), ("K", n * nx), ("Hinv", n * n))]
+        g_rev = ca.MX.sym("g_rev", n, N)
+        _, hv_rev = back.mapaccum("inverse_hessian_backward", N, [0], [0])(
+            ca.DM.zeros(nx), *rev, g_rev)
+        hv_fwd = hv_rev[:, ::-1] if N > 1 else hv_rev
+        _, z = fwd.mapaccum("inverse_hessian_forward", N, [0], [0])(
+            ca.DM.zeros(nx), *tables, hv_fwd)
+        self.function = ca.Function(
+            "inverse_hessian", [*tables, *rev, g_rev], [z],
+            ["A", "B", "K", "A_rev", "B_rev", "K_rev", "Hinv_rev", "g_rev"], ["z"])
+        fun = self.function
+        self.backend = "vm"
+        if backend != "vm":
+            try:
+                fun = compile_and_load(fun, SWEEP_CFLAGS, purpose="compile the preconditioner",
+                                       alternative="use backend='vm'")[0]
+                self.backend = "compiled"
+            except (CompilerNotFoundError, BuildError):
+                if backend == "compiled":
+                    raise
+        self._fun = fun
+        self._lock = threading.Lock()
+        self._buffers = threading.local()
+        self._reversed: tuple[NormOptimalGains, list[np.ndarray]] | None = None
+
+    def _tables(self, gains: NormOptimalGains) -> list[np.ndarray]:
+        with self._lock:
+            if self._reversed is None or self._reversed[0] is not gains:
+                self._reversed = (gains, [np.ascontiguousarray(t[::-1]) for t in
+                                          (gains.A, gains.B, gains.K, gains.Hinv)])
+            return [gains.A, gains.B, gains.K, *self._reversed[1]]
+
+    def apply(self, gains: NormOptimalGains, g: Any) -> np.ndarray:
+        """:math:`H^{-1}g`, shape (N + 1, n_joints) (g's shape)."""
+        N, n = self.n_steps, self.n_joints
+        gv = np.asarray(g, dtype=float)
+        if gv.shape != (N + 1, n):
+            raise InputError(f"g has shape {gv.shape}; expected ({N + 1}, {n}).")
+        local = self._buffers.__dict__
+        if "entry" not in local:  # the call buffer (and work vector), once per thread
+            local["entry"] = self._fun.buffer()
+        buf, trigger = local["entry"]
+        ins = [*self._tables(gains), np.ascontiguousarray(gv[N - 1 :: -1])]
+        for i, a in enumerate(ins):
+            buf.set_arg(i, memoryview(a))
+        z = np.empty((N + 1, n))
+        buf.set_res(0, memoryview(z[:N]))  # (N, n) C-contiguous: casadi's (n, N)
+        trigger()
+        z[N] = gv[N] / (gains.r + gains.s)
+        return z
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -182,6 +284,8 @@ class GradientILC:
     seed: int = 0
     """Seed of the power method's random start."""
     _n: int = field(default=0, init=False, repr=False)
+    _inverse_hessian: InverseHessianSweep | None = field(default=None, init=False, repr=False,
+                                                         compare=False)
 
     def __post_init__(self) -> None:
         phi = check_scalar("step_fraction", self.step_fraction, positive=True)
@@ -205,6 +309,12 @@ class GradientILC:
                     f"the preconditioner's trial map has {self.preconditioner.trial_map.n_steps}"
                     f" steps; expected the law's {self.trial_map.n_steps}.")
         object.__setattr__(self, "_n", self.trial_map.n_joints)
+        if self.preconditioner is not None:
+            tm = self.preconditioner.trial_map
+            object.__setattr__(self, "_inverse_hessian", InverseHessianSweep(
+                tm.n_joints, tm.nx, tm.n_steps, backend=self.preconditioner.backend))
+        if self.step_rule != "norm" and self.adjoint_around == "each trial":
+            self.trial_map.enable_tape()  # G^T e, then G p at the same point
 
     @property
     def n_samples(self) -> int:
@@ -282,13 +392,14 @@ class GradientILC:
                                               self.preconditioner_r, 0.0)
         stored = self.adjoint_around == "first trial"
         pre = self.preconditioner
-        x = None
+        tape = None
         if stored and pre is not None and gains is not None:
             g = pre.vjp_from_gains(gains, e)  # G_1^T e
         else:
-            g, x = tm.vjp_and_states(pt, u, e)  # G^T e and the states of the model's trial
-        if pre is not None and gains is not None:
-            z = pre.apply_inverse_hessian(gains, g)  # H^-1 G^T e
+            # G^T e, and the tape of the model's trial for G p at the same point
+            g, tape = tm.vjp_and_tape(pt, u, e)
+        if self._inverse_hessian is not None and gains is not None:
+            z = self._inverse_hessian.apply(gains, g)  # H^-1 G^T e
         else:
             z = g
         p = z
@@ -301,8 +412,8 @@ class GradientILC:
             if not inner(g, p) > 0.0:  # not a descent direction: restart
                 p = z
         zs = None if self.preconditioner is None else z
-        # G p: at the states of the VJP's forward sweep (no second forward sweep)
-        Gp = pre.jvp_from_gains(gains, p) if x is None else tm.jvp_at_states(pt, u, x, p)
+        # G p: the tangent sweep from the VJP's tape (no primal step computed again)
+        Gp = pre.jvp_from_gains(gains, p) if tape is None else tm.jvp_from_tape(pt, u, tape, p)
         curvature = inner(Gp, Gp)
         slope = inner(g, p)
         if not curvature > 0.0 or not slope > 0.0:  # e is orthogonal to G's range: no step
