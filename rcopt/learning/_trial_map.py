@@ -62,6 +62,12 @@ SWEEP_CFLAGS = (*CFLAGS, "-fassociative-math", "-fno-signed-zeros", "-fno-trappi
                 "-freciprocal-math", "-fno-math-errno")
 
 
+#: mapaccum's nesting for the tape sweeps: a tower of unrolled loops of at most this many
+#: iterations (CasADi's default 10). Each level copies its outputs into the next, so the tape
+#: (tens of values per step) is copied once per level: 80 gives two levels at N = 6 000 instead
+#: of four, 12 % faster forward sweep with the tape on painting.
+TAPE_UNROLL = {"base": 80}
+
 #: Operations a derivative sweep recomputes rather than reads from the tape (a few cycles
 #: each, against the store and the load of a tape entry); the others (sin, cos, division,
 #: square root, ...) are computed once, in the forward sweep.
@@ -453,7 +459,7 @@ class TrialMap:
         stages = ca.MX.sym("stages", m3, N)
         params = ca.MX.sym("params", self._n_params)
         held_cols = ca.horzcat(u, d).T
-        X_next, T = tstep.mapaccum("trial_tape_steps", N, [0], [0])(
+        X_next, T = tstep.mapaccum("trial_tape_steps", N, [0], [0], TAPE_UNROLL)(
             x0, held_cols[:, :N], stages, params)
         forward = ca.Function(
             "trial_tape", [x0, u, d, stages, params], [ca.horzcat(x0, X_next), T],
@@ -468,8 +474,8 @@ class TrialMap:
         x_N, held_N = ca.MX.sym("x_N", nx), ca.MX.sym("held_N", 2 * n)
         stage_end, w_N = ca.MX.sym("stage_end", m3), ca.MX.sym("w_N", n)
         lam_N, _ = vjp_step(x_N, held_N, stage_end, params, ca.DM.zeros(nx), w_N)
-        _, G_rev = tvjp.mapaccum("trial_vjp_tape_sweep", N, [5], [0])(
-            tape_rev, x_rev, held_rev, stages_rev, params, lam_N, w_rev)
+        _, G_rev = tvjp.mapaccum("trial_vjp_tape_sweep", N, [0], [0], TAPE_UNROLL)(
+            lam_N, tape_rev, x_rev, held_rev, stages_rev, params, w_rev)
         vjp = ca.Function(
             "trial_vjp_tape",
             [tape_rev, x_rev, held_rev, stages_rev, params, x_N, held_N, stage_end, w_N,
@@ -482,7 +488,7 @@ class TrialMap:
         tape = ca.MX.sym("tape", n_tape, N)
         x_in = ca.MX.sym("x", nx, N + 1)
         end = stages[2 * m3 // 3 :, N - 1]
-        dX, dE = tjvp.mapaccum("trial_jvp_tape_sweep", N, [0], [0])(
+        dX, dE = tjvp.mapaccum("trial_jvp_tape_sweep", N, [0], [0], TAPE_UNROLL)(
             ca.DM.zeros(nx), tape, x_in[:, :N], held_cols[:, :N], stages, params,
             du[:N, :].T)
         _, dE_N = jvp_step(dX[:, N - 1], x_in[:, N], held_cols[:, N],
@@ -534,8 +540,8 @@ class TrialMap:
             ["x", "held", "stages", "params"], ["x_next", "tape"], {"cse": True},
         )
         vjp = ca.Function(
-            "step_vjp_tape", [ts, xi, hi, si, pi, li, wi], [der[1], der[2]],
-            ["tape", "x", "held", "stages", "params", "lam_next", "w"], ["lam", "g"],
+            "step_vjp_tape", [li, ts, xi, hi, si, pi, wi], [der[1], der[2]],
+            ["lam_next", "tape", "x", "held", "stages", "params", "w"], ["lam", "g"],
             {"cse": True},
         )
         jvp = ca.Function(
