@@ -659,3 +659,39 @@ def _trial_data(e, u, d):
     from rcopt.learning import TrialData
 
     return TrialData(e=e, de=np.zeros_like(e), u_l=u, tau_hat=d)
+
+
+def test_a_step_with_a_call_has_no_tape_and_the_law_keeps_its_plain_products(painting, short,
+                                                                             monkeypatch):
+    """The tape replays scalar operations only: a step with a call to another function (an
+    OP_CALL instruction) is refused by _split_at_tape, enable_tape returns False, and the
+    line-search law takes G^T e and G p by the plain sweeps, with the same update."""
+    import casadi as ca
+
+    from rcopt.learning import _trial_map
+
+    x = ca.SX.sym("x")
+    inner_fun = ca.Function("inner_fun", [x], [ca.sin(x)], {"never_inline": True})
+    y, dy = ca.SX.sym("y"), ca.SX.sym("dy")
+    called = ca.Function("called", [y, dy], [inner_fun(y) * dy])
+    with pytest.raises(NotImplementedError, match="not a unary or binary"):
+        _trial_map._split_at_tape(called, {1}, {0})
+    law = _gradient_law(painting, short, step_rule="line-search")
+    rng = np.random.default_rng(24)
+    pt, u = _point(law, rng)
+    e = 1e-3 * rng.standard_normal(u.shape)
+    s0 = dataclasses.replace(law.initial_state(law.n_samples), u_l=u)
+    with_tape = law.update(s0, _trial_data(e, u, pt.d))
+
+    def refuse(*args, **kw):
+        raise NotImplementedError("a call")
+
+    monkeypatch.setattr(_trial_map.TrialMap, "_build_taped_step", refuse)
+    plain = _gradient_law(painting, short, step_rule="line-search")
+    assert not plain.trial_map.enable_tape() and not plain._tape
+    with pytest.raises(InputError, match="has no tape"):
+        plain.trial_map.vjp_and_tape(pt, u, e)
+    without = plain.update(s0, _trial_data(e, u, pt.d))
+    assert without.step_size == pytest.approx(with_tape.step_size, rel=1e-9)
+    np.testing.assert_allclose(without.u_l, with_tape.u_l, rtol=0,
+                               atol=1e-9 * np.abs(with_tape.u_l - u).max())

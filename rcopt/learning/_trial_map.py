@@ -109,6 +109,10 @@ def _split_at_tape(
     ins = [fun.instruction_input(k) for k in range(n_instr)]
     outs = [fun.instruction_output(k) for k in range(n_instr)]
     leaf = (ca.OP_INPUT, ca.OP_CONST)
+    for k, op in enumerate(ops):
+        if op == ca.OP_CALL or (op not in (*leaf, ca.OP_OUTPUT) and len(ins[k]) not in (1, 2)):
+            raise NotImplementedError(f"{fun.name()}: instruction {k} (operation {op}) is not "
+                                      "a unary or binary scalar operation.")
     # pass 1: the instruction each operand comes from, and active or not
     slot: dict[int, int] = {}
     active = [False] * n_instr
@@ -370,6 +374,7 @@ class TrialMap:
         )
         self.linearisation_function = self._build_linearisation(rollout, args, names, X, e)
         self._tape_parts = (rollout, backend, step, jvp_step, vjp_step)
+        self._tape_possible = True
         self.n_tape = 0
         self._tape_funs: tuple[ca.Function, ca.Function, ca.Function] | None = None
         self.tape_build_s = 0.0
@@ -430,7 +435,7 @@ class TrialMap:
         )
         return jvp, vjp, step
 
-    def enable_tape(self) -> None:
+    def enable_tape(self) -> bool:
         """Build (once; compiled as the other functions) :attr:`tape_function`,
         :attr:`vjp_tape_function` and :attr:`jvp_tape_function`, the sweeps of
         :meth:`vjp_and_tape` and :meth:`jvp_from_tape`. A law that takes a VJP and then a JVP
@@ -445,12 +450,26 @@ class TrialMap:
         divisions are most of a sweep's time). The reverse sweep takes its inputs in reverse
         time order, reversed by numpy (reversing inside the generated code goes through an
         index table per entry and costs more than the sweep). The operations are the same
-        ones, so the products agree with :meth:`vjp` and :meth:`jvp` to round-off."""
+        ones, so the products agree with :meth:`vjp` and :meth:`jvp` to round-off.
+
+        Returns
+        -------
+        bool
+            Whether the tape sweeps exist: False (and nothing built) when the rollout's step
+            is not made of scalar operations alone (a call to another function in it), for
+            which a caller uses :meth:`vjp_and_states` and :meth:`jvp_at_states`.
+        """
         if self._tape_funs is not None:
-            return
+            return True
+        if not self._tape_possible:
+            return False
         t0 = time.perf_counter()
         rollout, _, _, jvp_step, vjp_step = self._tape_parts
-        tstep, tvjp, tjvp = self._build_taped_step(rollout)
+        try:
+            tstep, tvjp, tjvp = self._build_taped_step(rollout)
+        except NotImplementedError:
+            self._tape_possible = False
+            return False
         n, nx, N, m3 = self.n_joints, self.nx, self.n_steps, self._stage_width
         n_tape = tstep.size1_out(1)
         x0 = ca.MX.sym("x0", nx)
@@ -506,6 +525,7 @@ class TrialMap:
         self._tape_funs = (funs[0], funs[1], funs[2])
         self.n_tape = n_tape
         self.tape_build_s = time.perf_counter() - t0
+        return True
 
     def _build_taped_step(
         self, rollout: RolloutLike
@@ -718,9 +738,10 @@ class TrialMap:
                                     stages, params, self._vec("du", du)])[0].T
 
     def _tape_sweeps(self) -> tuple[ca.Function, ca.Function, ca.Function]:
-        self.enable_tape()
-        if self._tape_funs is None:  # pragma: no cover - enable_tape sets it
-            raise RuntimeError("TrialMap.enable_tape did not build the tape sweeps.")
+        if not self.enable_tape() or self._tape_funs is None:
+            raise InputError("this trial map's step is not made of scalar operations alone, "
+                             "so it has no tape; expected vjp_and_states and jvp_at_states "
+                             "for it (TrialMap.enable_tape returned False).")
         return self._tape_funs
 
     def linearise(self, point: TrialPoint, u_l: Any) -> LTVLinearisation:

@@ -286,6 +286,7 @@ class GradientILC:
     _n: int = field(default=0, init=False, repr=False)
     _inverse_hessian: InverseHessianSweep | None = field(default=None, init=False, repr=False,
                                                          compare=False)
+    _tape: bool = field(default=False, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         phi = check_scalar("step_fraction", self.step_fraction, positive=True)
@@ -313,8 +314,9 @@ class GradientILC:
             tm = self.preconditioner.trial_map
             object.__setattr__(self, "_inverse_hessian", InverseHessianSweep(
                 tm.n_joints, tm.nx, tm.n_steps, backend=self.preconditioner.backend))
-        if self.step_rule != "norm" and self.adjoint_around == "each trial":
-            self.trial_map.enable_tape()  # G^T e, then G p at the same point
+        # G^T e, then G p at the same point: from the tape where the step has one
+        object.__setattr__(self, "_tape", self.step_rule != "norm" and (
+            self.adjoint_around == "each trial") and self.trial_map.enable_tape())
 
     @property
     def n_samples(self) -> int:
@@ -392,12 +394,14 @@ class GradientILC:
                                               self.preconditioner_r, 0.0)
         stored = self.adjoint_around == "first trial"
         pre = self.preconditioner
-        tape = None
+        tape = x = None
         if stored and pre is not None and gains is not None:
             g = pre.vjp_from_gains(gains, e)  # G_1^T e
-        else:
+        elif self._tape:
             # G^T e, and the tape of the model's trial for G p at the same point
             g, tape = tm.vjp_and_tape(pt, u, e)
+        else:
+            g, x = tm.vjp_and_states(pt, u, e)  # G^T e and the states of the model's trial
         if self._inverse_hessian is not None and gains is not None:
             z = self._inverse_hessian.apply(gains, g)  # H^-1 G^T e
         else:
@@ -412,8 +416,14 @@ class GradientILC:
             if not inner(g, p) > 0.0:  # not a descent direction: restart
                 p = z
         zs = None if self.preconditioner is None else z
-        # G p: the tangent sweep from the VJP's tape (no primal step computed again)
-        Gp = pre.jvp_from_gains(gains, p) if tape is None else tm.jvp_from_tape(pt, u, tape, p)
+        # G p: the tangent sweep from the VJP's tape (no primal step computed again), or at the
+        # states of the VJP's forward sweep
+        if tape is not None:
+            Gp = tm.jvp_from_tape(pt, u, tape, p)
+        elif x is not None:
+            Gp = tm.jvp_at_states(pt, u, x, p)
+        else:
+            Gp = pre.jvp_from_gains(gains, p)
         curvature = inner(Gp, Gp)
         slope = inner(g, p)
         if not curvature > 0.0 or not slope > 0.0:  # e is orthogonal to G's range: no step
