@@ -442,12 +442,15 @@ class TrialMap:
         at one point calls this when it is made, so that the build is not in its first
         update.
 
-        ``trial_tape`` is the forward sweep that also stores, per step, the primal values the
-        step's adjoint and tangent read (:func:`_split_at_tape`: 102 on painting, of which
-        the partial derivatives such as cos(q) for sin(q)); ``trial_vjp_tape`` and
-        ``trial_jvp_tape`` then run the derivative operations only, where ``trial_vjp`` and
-        ``trial_jvp_states`` compute the primal step again in each (its sines, cosines and
-        divisions are most of a sweep's time). The reverse sweep takes its inputs in reverse
+        ``trial_tape`` is the forward sweep that also stores, per step, the expensive primal
+        values (sines, cosines, divisions, ...) the step's adjoint and tangent need
+        (:func:`_split_at_tape`: 48 on painting, among them partial derivatives such as
+        sin(q) for the tangent of cos(q)); ``trial_vjp_tape`` and ``trial_jvp_tape`` then run
+        the derivative operations and the step's cheap primal ones (additions and
+        multiplications), where ``trial_vjp`` and ``trial_jvp_states`` compute the whole
+        primal step again in each (its expensive operations are most of a sweep's time).
+        A tape of every primal value the derivatives read (102 on painting) costs more to
+        store and reverse than it saves. The reverse sweep takes its inputs in reverse
         time order, reversed by numpy (reversing inside the generated code goes through an
         index table per entry and costs more than the sweep). The operations are the same
         ones, so the products agree with :meth:`vjp` and :meth:`jvp` to round-off.
@@ -723,7 +726,8 @@ class TrialMap:
     def jvp_from_tape(self, point: TrialPoint, u_l: Any, tape: TrialTape, du: Any
                       ) -> np.ndarray:
         """:meth:`jvp` at ``(point, u_l)`` from the tape of :meth:`vjp_and_tape` at the same
-        point: the tangent operations only (no primal step), equal to :meth:`jvp` to
+        point: the tangent operations and the step's cheap primal ones (no sine, cosine or
+        division), equal to :meth:`jvp` to
         round-off."""
         funs = self._tape_sweeps()
         N = self.n_steps

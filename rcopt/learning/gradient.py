@@ -75,7 +75,7 @@ line-search rules around each trial need G^T e and then G p at the same point: t
 sweep keeps a tape of the step's expensive primal values (sines, cosines, divisions: the
 partial derivatives the adjoint and the tangent read), and the reverse sweep
 (:meth:`~rcopt.learning.TrialMap.vjp_and_tape`) and the tangent sweep
-(:meth:`~rcopt.learning.TrialMap.jvp_from_tape`) then compute no primal step again; with a
+(:meth:`~rcopt.learning.TrialMap.jvp_from_tape`) then compute none of them again; with a
 preconditioner, one sweep of :class:`InverseHessianSweep` (the feed-forward recursion with
 e = 0, u_l = 0). With ``adjoint_around = "first trial"`` the products are the stored
 linearisation's (two LTV sweeps), cheaper than a trial. Every product equals the plain
@@ -416,7 +416,7 @@ class GradientILC:
             if not inner(g, p) > 0.0:  # not a descent direction: restart
                 p = z
         zs = None if self.preconditioner is None else z
-        # G p: the tangent sweep from the VJP's tape (no primal step computed again), or at the
+        # G p: the tangent sweep from the VJP's tape (no expensive primal value again), or at the
         # states of the VJP's forward sweep
         if tape is not None:
             Gp = tm.jvp_from_tape(pt, u, tape, p)
