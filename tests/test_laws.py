@@ -695,3 +695,19 @@ def test_a_step_with_a_call_has_no_tape_and_the_law_keeps_its_plain_products(pai
     assert without.step_size == pytest.approx(with_tape.step_size, rel=1e-9)
     np.testing.assert_allclose(without.u_l, with_tape.u_l, rtol=0,
                                atol=1e-9 * np.abs(with_tape.u_l - u).max())
+
+
+def test_a_replay_that_differs_from_the_step_is_refused(painting, short, monkeypatch):
+    """enable_tape checks the replayed step, its adjoint and its tangent against the step at a
+    seeded point: a replay that differs (here one tape value scaled) gives no tape."""
+    from rcopt.learning import _trial_map
+
+    split = _trial_map._split_at_tape
+
+    def wrong(*args, **kw):
+        inputs, tape, tape_symbols, prim, der = split(*args, **kw)
+        return inputs, [1.5 * tape[0], *tape[1:]], tape_symbols, prim, der
+
+    monkeypatch.setattr(_trial_map, "_split_at_tape", wrong)
+    law = _gradient_law(painting, short, step_rule="line-search")
+    assert not law.trial_map.enable_tape() and not law._tape

@@ -572,6 +572,21 @@ class TrialMap:
             ["dx", "tape", "x", "held", "stages", "params", "du"], ["dx_next", "de"],
             {"cse": True},
         )
+        # the replay must be the step: check the three at a seeded point (a bad reading of
+        # an operation refuses the tape rather than changing the products)
+        rng = np.random.default_rng(0)
+        vals = [0.1 * rng.standard_normal(both.size1_in(i)) for i in range(both.n_in())]
+        vals[3] = 1.0 + rng.random(both.size1_in(3))  # gains > 0
+        ref = [np.asarray(o, dtype=float).ravel() for o in both(*vals)]
+        x_, h_, s_, p_, l_, w_, dx_, du_ = vals
+        x_next_t, tape_t = step(x_, h_, s_, p_)
+        got = [x_next_t, *vjp(l_, tape_t, x_, h_, s_, p_, w_),
+               *jvp(dx_, tape_t, x_, h_, s_, p_, du_)]
+        for a, b in zip(ref, got, strict=True):
+            b = np.asarray(b, dtype=float).ravel()
+            if np.all(np.isfinite(a)) and not np.allclose(b, a, rtol=1e-9, atol=1e-12):
+                raise NotImplementedError("the replayed step differs from the step at a test "
+                                          "point.")
         return step, vjp, jvp
 
     def _build_linearisation(
