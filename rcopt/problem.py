@@ -1017,6 +1017,43 @@ def rk4_real_axis_limit() -> float:
     return float(-real.min())
 
 
+def rk4_amplification(z: complex | np.ndarray) -> np.ndarray:
+    """``|R(z)|``, RK4's amplification of a mode ``exp(lambda t)`` over one step (``z = lambda h``).
+
+    ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``; the mode is integrated stably iff ``|R| <= 1``.
+
+    Examples
+    --------
+    >>> float(rk4_amplification(-1.0)) < 1, float(rk4_amplification(-3.0)) > 1
+    (True, True)
+    """
+    z = np.asarray(z, dtype=complex)
+    return np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+
+
+def _check_feedback_step(ctx: _Ctx, spec: ProblemSpec) -> None:
+    """The nominal error dynamics e'' + Kd e' + Kp e = 0 must be stable under RK4 at step h.
+
+    With the model equal to the plant, computed torque leaves exactly these dynamics per joint
+    (formulation.md §2); their poles ``lambda`` outside RK4's stability region (``|R(lambda h)|
+    > 1``) make the simulated trial blow up within a few hundred steps, whatever the learning law.
+    """
+    h = spec.simulation.sample_time_s
+    for j, (kp, kd) in enumerate(zip(spec.controller.Kp, spec.controller.Kd, strict=True)):
+        poles = np.roots([1.0, kd, kp])
+        growth = float(np.max(rk4_amplification(poles * h)))
+        if growth > 1.0 + 1e-12:
+            shown = ", ".join(f"{complex(p).real:.4g}{complex(p).imag:+.4g}j" for p in poles)
+            raise ctx.fail(
+                "[controller].Kp",
+                list(spec.controller.Kp),
+                f"feedback gains whose error dynamics e'' + Kd e' + Kp e = 0 RK4 integrates "
+                f"stably at [simulation].sample_time_s = {h:g} s (joint {j + 1}: Kp = {kp:g} "
+                f"1/s^2, Kd = {kd:g} 1/s give the poles {shown} 1/s, which RK4 amplifies by "
+                f"{growth:.4g} > 1 per step; lower Kp and Kd, or the step)",
+            )
+
+
 @dataclass(frozen=True, kw_only=True)
 class VerifySpec:
     """``[verify]``: settings of the stability certificate (rcopt verify, design's stability)."""
@@ -1111,18 +1148,35 @@ def _key(section: str, name: str) -> str:
     return f"[{section}].{name}"
 
 
+def _did_you_mean(name: str, known: Any, *, brackets: bool = False) -> str:
+    """``" did you mean Kd?"`` for the known name closest to a misspelt ``name``, or ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    if not close:
+        lowered = {k.lower(): k for k in known}
+        close = [lowered[name.lower()]] if name.lower() in lowered else []
+    if not close:
+        return ""
+    return f" did you mean [{close[0]}]?" if brackets else f" did you mean {close[0]}?"
+
+
 def _is_number(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
-def _number(ctx: _Ctx, key: str, x: Any, sign: str, what: str = "a number") -> float:
+def _number(ctx: _Ctx, key: str, x: Any, sign: str, what: str | None = None) -> float:
+    """``x`` as a finite float with the sign asked (``""``, ``"+"`` > 0, ``"0+"`` >= 0).
+
+    ``what`` is the whole expectation of the message ("2 positive numbers in N m ..."): it
+    already says the sign, so nothing is appended to it; by default it is the sign's words.
+    """
+    what = _SIGN_WORDS[sign] if what is None else what
     if not _is_number(x) or not math.isfinite(float(x)):
-        raise ctx.fail(key, x, f"{what}")
+        raise ctx.fail(key, x, what)
     v = float(x)
-    if sign == "+" and not v > 0:
-        raise ctx.fail(key, x, f"{what} > 0")
-    if sign == "0+" and not v >= 0:
-        raise ctx.fail(key, x, f"{what} >= 0")
+    if (sign == "+" and not v > 0) or (sign == "0+" and not v >= 0):
+        raise ctx.fail(key, x, what)
     return v
 
 
@@ -1262,7 +1316,9 @@ def _parse_section(ctx: _Ctx, cls: type, table: Any, name: str) -> Any:
         if k not in known:
             hint = ", ".join(sorted(known))
             raise ctx.fail(
-                _key(name, k), table[k], f"a known key of [{name}] (unknown key, a typo?): {hint}"
+                _key(name, k),
+                table[k],
+                f"a known key of [{name}] (unknown key, a typo?{_did_you_mean(k, known)}): {hint}",
             )
     values: dict[str, Any] = {}
     for fname, f in known.items():
@@ -1381,6 +1437,7 @@ def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
                 f"[simulation].sample_time_s = {h:g} s, i.e. K <= {limit / h:.1f} 1/s "
                 f"(got K h = {worst * h:.4g})",
             )
+    _check_feedback_step(ctx, spec)
     steps = spec.duration_s / h
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         raise ctx.fail(
@@ -1619,10 +1676,16 @@ def load_problem(path: str | Path) -> ProblemSpec:
     top = {f.name: f for f in dataclasses.fields(ProblemSpec) if f.metadata["kind"] != "internal"}
     for k in data:
         if k not in top:
+            listed = ", ".join(f"[{t}]" for t in top)
+            hint = _did_you_mean(k, top, brackets=True)
+            if isinstance(data[k], dict):  # a table: no value to show
+                raise ProblemFileError(
+                    f"{source}: [{k}] is an unknown section (a typo?{hint}); expected one of "
+                    f"{listed}."
+                )
             raise ctx.fail(
-                f"[{k}]",
-                "..." if isinstance(data[k], dict) else data[k],
-                "a known section (unknown section, a typo?): " + ", ".join(f"[{t}]" for t in top),
+                k, data[k], f"a section, one of {listed} (a key above the first section "
+                f"header, or a typo?{hint})",
             )
     robot = data.get("robot")
     if robot is None:

@@ -148,7 +148,7 @@ def test_doctests():
         # a wrong type
         ("masses = [5.0, 3.0]", 'masses = "heavy"', ["[robot].masses", "'heavy'", "expected"]),
         # a negative mass
-        ("masses = [5.0, 3.0]", "masses = [5.0, -3.0]", ["[robot].masses", "-3.0", "> 0"]),
+        ("masses = [5.0, 3.0]", "masses = [5.0, -3.0]", ["[robot].masses", "-3.0", "positive"]),
         # an unknown key (a typo)
         ("Kd = [20.0, 20.0]", "Kdd = [20.0, 20.0]", ["[controller].Kdd", "unknown key", "Kd"]),
         # a wrong length
@@ -263,3 +263,66 @@ def test_help_and_module_entry_point():
         [sys.executable, "-m", "rcopt", "--help"], capture_output=True, text=True, check=True
     ).stdout
     assert "check" in out and "tasks" in out
+
+
+@pytest.mark.parametrize(
+    "old, new, ending",
+    [
+        # the example of docs/problem-format.md, word for word
+        (
+            "Delta_s = 0.001",
+            "Delta_s = -0.01",
+            "[ilc].Delta_s = -0.01; expected a number >= 0 in s.",
+        ),
+        (
+            "sample_time_s = 0.001",
+            "sample_time_s = 0.0",
+            "[simulation].sample_time_s = 0.0; expected a positive number in s.",
+        ),
+        (
+            "durations_s = [1.0, 4.0, 1.0]",
+            "durations_s = [1.0, -4.0, 1.0]",
+            "[path].durations_s = -4.0; expected 3 positive numbers in s.",
+        ),
+        (
+            "Kd = [20.0, 20.0]",
+            "Kd = [20.0, -1.0]",
+            "[controller].Kd = -1.0; expected 2 positive numbers in 1/s (one per joint) or one "
+            "number for all joints.",
+        ),
+    ],
+)
+def test_sign_is_said_once(tmp_path, capsys, old, new, ending):
+    """The expected range is stated once ("positive number in s", not "... in s > 0")."""
+    code, _, err = _run_check(_variant(tmp_path, old, new), capsys)
+    assert code == 2
+    assert err.strip().endswith(ending), err
+
+
+def test_unknown_key_and_section_suggest_the_closest_name(tmp_path, capsys):
+    code, _, err = _run_check(_variant(tmp_path, "Kd = [20.0, 20.0]", "Kdd = [20.0, 20.0]"), capsys)
+    assert code == 2 and "did you mean Kd?" in err and "[controller].Kdd = [20.0, 20.0]" in err
+    code, _, err = _run_check(_variant(tmp_path, "[simulation]", "[simulations]"), capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "[simulations] is an unknown section" in err and "did you mean [simulation]?" in err
+    assert "'...'" not in err  # a table has no value to show
+    code, _, err = _run_check(_variant(tmp_path, "[plant]", "[nonsense_words]"), capsys)
+    assert code == 2 and "did you mean" not in err and "expected one of [task]" in err
+
+
+def test_feedback_gains_rk4_cannot_integrate_are_refused_at_load(tmp_path):
+    from rcopt.problem import rk4_amplification, rk4_real_axis_limit
+
+    # RK4's amplification is 1 exactly at its real-axis limit (two independent computations)
+    x = rk4_real_axis_limit()
+    assert float(rk4_amplification(-x)) == pytest.approx(1.0, abs=1e-12)
+    # under-damped: poles -10 +- 31623j at h = 1 ms, |lambda h| = 31.6
+    with pytest.raises(ProblemFileError, match=r"\[controller\]\.Kp = \[1e\+?0?9|RK4") as err:
+        load_problem(_variant(tmp_path, "Kp = [100.0, 100.0]", "Kp = [1e9, 1e9]"))
+    assert "joint 1" in str(err.value) and "sample_time_s = 0.001 s" in str(err.value)
+    # over-damped: the fast real pole -Kd + ... = -4999.98 1/s, lambda h = -5.0 < -2.785
+    with pytest.raises(ProblemFileError, match="RK4 integrates stably"):
+        load_problem(_variant(tmp_path, "Kd = [20.0, 20.0]", "Kd = [20.0, 5000.0]"))
+    # just inside the real-axis limit: accepted (pole -Kd + Kp/Kd ~ -2700 1/s, lambda h = -2.7)
+    spec = load_problem(_variant(tmp_path, "Kd = [20.0, 20.0]", "Kd = [20.0, 2700.0]"))
+    assert spec.controller.Kd == (20.0, 2700.0)
