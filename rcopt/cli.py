@@ -81,7 +81,70 @@ def _preflight(spec: ProblemSpec, command: str) -> None:
 def _check_out(out: str | Path, *, force: bool = False) -> Path:
     from rcopt._output import check_output_dir
 
+    if not str(out).strip():
+        raise InputError(f"--out {str(out)!r}: an empty path; expected a folder path.")
     return check_output_dir(out, force=force)
+
+
+def _check_study_out(out: str | Path) -> Path:
+    """``rcopt sweep``'s folder: new, empty, or an earlier study's (a rerun resumes it), and
+    writable: checked before the cluster starts, as the other commands check ``--out``."""
+    import tempfile
+
+    from rcopt._output import check_output_dir
+
+    path = Path(out)
+    if not str(out).strip():
+        raise InputError(f"--out {str(out)!r}: an empty path; expected a folder path.")
+    if not path.is_dir():
+        return check_output_dir(path)  # refuses a file, a folder under a file, an unwritable
+        # parent
+    # an existing folder is written into in place (a non-empty one that holds no study is
+    # refused by the study itself): it must be writable
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".rcopt-probe-", dir=path))
+    except OSError as err:
+        raise OutputExistsError(
+            f"{path}: is not writable ({err.strerror}); expected a writable folder for the "
+            "study (a new one, or an earlier study's to resume).",
+            path=path, reason="unwritable",
+        ) from err
+    return path
+
+
+def _check_count(flag: str, value: int | None) -> None:
+    """A count flag (``--iterations``, ``--workers``): a whole number >= 1, checked at once."""
+    if value is not None and value < 1:
+        raise InputError(f"{flag} = {value}; expected a whole number >= 1.")
+
+
+def _parse_methods(text: str | None) -> list[str] | None:
+    """``--methods cubic,quintic`` as a list, refused at once if it names no spline method."""
+    if text is None:
+        return None
+    from rcopt.problem import SPLINE_METHODS
+
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    expected = ("expected a comma-separated list of distinct spline methods from "
+                f"{', '.join(SPLINE_METHODS)}.")
+    if not methods:
+        raise InputError(f"--methods = {text!r}; {expected}")
+    for m in methods:
+        if m not in SPLINE_METHODS:
+            raise InputError(f"--methods = {text!r}: {m!r} is not a spline method; {expected}")
+    if len(set(methods)) != len(methods):
+        raise InputError(f"--methods = {text!r} repeats a method; {expected}")
+    return methods
+
+
+def _require_scope(spec: ProblemSpec, scope: str) -> None:
+    """``--scope set`` needs the file's ``[uncertainty]``: refused before any work."""
+    if scope == "set" and spec.uncertainty is None:
+        raise ProblemFileError(
+            f"{spec.source}: no [uncertainty] section; --scope set certifies every plant of "
+            "that set (ranges of link masses, inertias and a payload, docs/problem-format.md). "
+            "Add one, or use --scope plant."
+        )
 
 
 def _out_message(err: OutputExistsError) -> str:
@@ -174,6 +237,7 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    _check_count("--iterations", args.iterations)
     spec = _load(args)
     if args.out is not None:
         _check_out(args.out, force=args.force)
@@ -217,6 +281,13 @@ def _add_scope(p: argparse.ArgumentParser) -> None:
 
 def _cmd_verify(args: argparse.Namespace) -> int:
     spec = _load(args)
+    if args.robustness and spec.robot.is_urdf:
+        raise InputError(
+            f"--robustness with {spec.source}: [robot].urdf = {spec.robot.urdf!r}; the "
+            "robustness margins (largest mass error and payload) are computed for planar "
+            "arms; expected a planar arm's problem file, or leave --robustness out."
+        )
+    _require_scope(spec, args.scope)
     if args.out is not None:
         _check_out(args.out, force=args.force)
     _preflight(spec, "verify")
@@ -300,7 +371,10 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 
 def _design_with(args: argparse.Namespace, worker: Worker) -> int:
+    _check_count("--iterations", args.iterations)
+    methods = _parse_methods(args.methods)
     spec = _load(args)
+    _require_scope(spec, args.scope)
     laws = None
     if args.laws is not None:  # a bad list is refused before any work
         from rcopt.law_comparison import parse_laws
@@ -314,10 +388,6 @@ def _design_with(args: argparse.Namespace, worker: Worker) -> int:
     from rcopt.pipeline import design
     from rcopt.report import write_report
     from rcopt.report_figures import render_figures
-
-    methods = None
-    if args.methods is not None:
-        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
 
     def stage(line: str) -> None:
         _interrupt.raise_if_interrupted()  # one a native library swallowed stops the run here
@@ -372,6 +442,7 @@ def _add_codegen(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
+    _check_count("--iterations", args.iterations)
     spec = _load(args)
     _check_out(args.out, force=args.force)
     _preflight(spec, "codegen")
@@ -417,13 +488,17 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     for flag in ("--search-starts", "--search-rounds"):
         check_scalar(flag, getattr(args, flag[2:].replace("-", "_")), integer=True,
                      nonnegative=True)
+    _check_count("--iterations", args.iterations)
+    _check_count("--workers", args.workers)
     spec = _load(args)
     require_set(spec)
+    out = args.out or f"sweep-{spec.task.name}"
+    _check_study_out(out)
     _preflight(spec, "simulate")  # every sample is a simulation of the file's loop
     settings = SweepSettings(samples=args.samples, iterations=args.iterations,
                              workers=args.workers, scheduler=args.scheduler,
                              worst_starts=args.search_starts, search_rounds=args.search_rounds)
-    result = run_sweep(spec, args.out or f"sweep-{spec.task.name}", settings, force=args.force)
+    result = run_sweep(spec, out, settings, force=args.force)
     _interrupt.raise_if_interrupted()
     doc = write_sweep_outputs(result)
     c = doc["convergence"]

@@ -586,3 +586,95 @@ def test_casadi_interrupt_warning_is_dropped_and_nothing_else():
         "rcopt design: interrupted (SIGINT)"
         "partial"
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Flags refused at once, naming the flag (the new-user trial of session 4)
+# --------------------------------------------------------------------------------------------
+
+SWEEP_WORK = (*HEAVY, "rcopt.sweep.run_sweep")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "--task", "painting", "--iterations", "0"],
+     "rcopt simulate: error: --iterations = 0; expected a whole number >= 1."),
+    (["design", "--task", "painting", "--iterations", "-3"],
+     "rcopt design: error: --iterations = -3; expected a whole number >= 1."),
+    (["codegen", "--task", "painting", "--out", "OUT", "--iterations", "0"],
+     "rcopt codegen: error: --iterations = 0; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--workers", "0", "--out", "OUT"],
+     "rcopt sweep: error: --workers = 0; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--iterations", "0", "--out", "OUT"],
+     "rcopt sweep: error: --iterations = 0; expected a whole number >= 1."),
+    (["design", "--task", "painting", "--methods", "cubic,quintc", "--out", "OUT"],
+     "rcopt design: error: --methods = 'cubic,quintc': 'quintc' is not a spline method; expected "
+     "a comma-separated list of distinct spline methods from cubic, improved, quintic, "
+     "rational."),
+    (["design", "--task", "painting", "--methods", ",", "--out", "OUT"],
+     "rcopt design: error: --methods = ','; expected a comma-separated list of distinct spline "
+     "methods from cubic, improved, quintic, rational."),
+    (["design", "--task", "painting", "--methods", "cubic,cubic", "--out", "OUT"],
+     "rcopt design: error: --methods = 'cubic,cubic' repeats a method; expected a "
+     "comma-separated list of distinct spline methods from cubic, improved, quintic, rational."),
+    (["verify", "--task", "painting", "--out", ""],
+     "rcopt verify: error: --out '': an empty path; expected a folder path."),
+])
+def test_bad_flags_are_refused_before_any_work_naming_the_flag(argv, message, tmp_path,
+                                                               monkeypatch, capsys):
+    _forbid(monkeypatch, *SWEEP_WORK)
+    argv = [str(tmp_path / "o") if a == "OUT" else a for a in argv]
+    code = cli.main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and err == message + "\n", err
+    assert not (tmp_path / "o").exists()
+
+
+def test_design_scope_set_without_uncertainty_is_refused_before_any_work(tmp_path, monkeypatch,
+                                                                         capsys):
+    # it used to run the references, simulations and codegen (about 20 s) and fail at stability
+    _forbid(monkeypatch, *HEAVY, "rcopt.trajectory.design_reference")
+    code = cli.main(["design", "--task", "painting", "--scope", "set", "--out",
+                     str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert "painting.toml: no [uncertainty] section; --scope set" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_verify_robustness_of_a_urdf_arm_is_refused_not_ignored(tmp_path, monkeypatch, capsys):
+    # it used to run the URDF certificate (about a minute) without the margins asked for
+    _forbid(monkeypatch, *HEAVY, "rcopt.certificate.certify_urdf")
+    code = cli.main(["verify", "--task", "ur5_painting", "--robustness"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith("rcopt verify: error: --robustness with ")
+    assert "[robot].urdf = 'robots/ur5.urdf'" in err and "planar arm" in err
+
+
+@pytest.mark.parametrize("kind", ["under a file", "unwritable"])
+def test_a_bad_sweep_out_is_refused_before_the_cluster_starts(kind, tmp_path, monkeypatch,
+                                                              capsys):
+    # it used to end in an OSError traceback (exit 1) once the study folder was made
+    _forbid(monkeypatch, *SWEEP_WORK)
+    out, _ = _bad_out(kind, tmp_path, monkeypatch)
+    code = cli.main(["sweep", "--task", "painting_sweep", "--samples", "2", "--out", out])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith("rcopt sweep: error: --out ")
+
+
+def test_sweep_still_resumes_into_an_existing_folder(tmp_path, monkeypatch, capsys):
+    seen = []
+
+    def fake_run(spec, out, settings, *, force=False):
+        seen.append(out)
+        raise KeyboardInterrupt  # stop here: the folder was accepted
+
+    monkeypatch.setattr("rcopt.sweep.run_sweep", fake_run)
+    (tmp_path / "study").mkdir()
+    (tmp_path / "study" / "study.json").write_text("{}")
+    for out in (tmp_path / "study", tmp_path / "new"):
+        assert cli.main(["sweep", "--task", "painting_sweep", "--samples", "2", "--out",
+                         str(out)]) == 130
+    assert seen == [str(tmp_path / "study"), str(tmp_path / "new")]
+    assert not (tmp_path / "new").exists()
