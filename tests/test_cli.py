@@ -678,3 +678,23 @@ def test_sweep_still_resumes_into_an_existing_folder(tmp_path, monkeypatch, caps
                          str(out)]) == 130
     assert seen == [str(tmp_path / "study"), str(tmp_path / "new")]
     assert not (tmp_path / "new").exists()
+
+
+def test_readme_command_table_shows_every_flag():
+    """README.md's table of commands lists each subcommand's flags (a user reads it first)."""
+    import argparse
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = {}
+    for name, p in sub.choices.items():
+        rows = [line for line in readme.splitlines() if line.startswith(f"| `rcopt {name}")]
+        assert len(rows) == 1, name
+        flags = {s for a in p._actions for s in a.option_strings if s.startswith("--")}
+        flags -= {"--help", "--debug"}  # --debug: described once, below the table
+        shown = set(re.findall(r"--[a-z][a-z-]*", rows[0]))
+        if flags - shown:
+            missing[name] = sorted(flags - shown)
+    assert not missing, missing
