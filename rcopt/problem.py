@@ -1585,7 +1585,8 @@ def _read_urdf(ctx: _Ctx, robot: dict[str, Any]) -> tuple[Path, JointLimits]:
         raise ctx.fail(
             "[robot].urdf",
             raw,
-            f"a URDF file relative to the problem file's folder (no file {path})",
+            "a URDF file relative to the problem file's folder ("
+            + (f"{path} is a folder" if path.is_dir() else f"no file {path}") + ")",
         )
     links = {}
     for key in ("base_link", "tip_link"):

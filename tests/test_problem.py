@@ -326,3 +326,15 @@ def test_feedback_gains_rk4_cannot_integrate_are_refused_at_load(tmp_path):
     # just inside the real-axis limit: accepted (pole -Kd + Kp/Kd ~ -2700 1/s, lambda h = -2.7)
     spec = load_problem(_variant(tmp_path, "Kd = [20.0, 20.0]", "Kd = [20.0, 2700.0]"))
     assert spec.controller.Kd == (20.0, 2700.0)
+
+
+def test_a_urdf_path_that_is_a_folder_says_so(tmp_path):
+    ur5 = ROOT / "rcopt" / "problems" / "ur5_painting.toml"
+    (tmp_path / "robots").mkdir()
+    path = tmp_path / "ur5_dir.toml"
+    path.write_text(ur5.read_text().replace('urdf = "robots/ur5.urdf"', 'urdf = "robots"'))
+    with pytest.raises(ProblemFileError, match=r"\[robot\]\.urdf = 'robots'.*robots is a folder"):
+        load_problem(path)
+    path.write_text(ur5.read_text().replace('urdf = "robots/ur5.urdf"', 'urdf = "robots/no.urdf"'))
+    with pytest.raises(ProblemFileError, match=r"no file .*robots/no\.urdf"):
+        load_problem(path)
