@@ -1043,10 +1043,15 @@ def _check_feedback_step(ctx: _Ctx, spec: ProblemSpec) -> None:
         poles = np.roots([1.0, kd, kp])
         growth = float(np.max(rk4_amplification(poles * h)))
         if growth > 1.0 + 1e-12:
-            shown = ", ".join(f"{complex(p).real:.4g}{complex(p).imag:+.4g}j" for p in poles)
+            real = kd**2 >= 4 * kp  # over-damped: Kd sets the fast pole; else Kp the frequency
+            shown = ", ".join(
+                f"{p.real:.4g}" if real else f"{p.real:.4g}{p.imag:+.4g}j"
+                for p in np.asarray(poles, dtype=complex)
+            )
+            key = "Kd" if real else "Kp"
             raise ctx.fail(
-                "[controller].Kp",
-                list(spec.controller.Kp),
+                f"[controller].{key}",
+                list(getattr(spec.controller, key)),
                 f"feedback gains whose error dynamics e'' + Kd e' + Kp e = 0 RK4 integrates "
                 f"stably at [simulation].sample_time_s = {h:g} s (joint {j + 1}: Kp = {kp:g} "
                 f"1/s^2, Kd = {kd:g} 1/s give the poles {shown} 1/s, which RK4 amplifies by "

@@ -321,8 +321,9 @@ def test_feedback_gains_rk4_cannot_integrate_are_refused_at_load(tmp_path):
         load_problem(_variant(tmp_path, "Kp = [100.0, 100.0]", "Kp = [1e9, 1e9]"))
     assert "joint 1" in str(err.value) and "sample_time_s = 0.001 s" in str(err.value)
     # over-damped: the fast real pole -Kd + ... = -4999.98 1/s, lambda h = -5.0 < -2.785
-    with pytest.raises(ProblemFileError, match="RK4 integrates stably"):
+    with pytest.raises(ProblemFileError, match="RK4 integrates stably") as err:
         load_problem(_variant(tmp_path, "Kd = [20.0, 20.0]", "Kd = [20.0, 5000.0]"))
+    assert "[controller].Kd = [20.0, 5000.0]" in str(err.value) and "joint 2" in str(err.value)
     # just inside the real-axis limit: accepted (pole -Kd + Kp/Kd ~ -2700 1/s, lambda h = -2.7)
     spec = load_problem(_variant(tmp_path, "Kd = [20.0, 20.0]", "Kd = [20.0, 2700.0]"))
     assert spec.controller.Kd == (20.0, 2700.0)
