@@ -1809,14 +1809,23 @@ def resolve_task(task: str | Path) -> Path:
     p = Path(task)
     text = str(task)
     if p.suffix == ".toml" or p.exists() or "/" in text or os.sep in text:
+        shipped = problems_dir() / p.name
+        if not p.exists() and p.parent == Path(".") and p.suffix == ".toml" and shipped.is_file():
+            # "painting.toml" typed for the shipped task: it is not in the current folder
+            raise ProblemFileError(
+                f"{text!r}: no such file in the current folder; expected a path to a TOML "
+                f"problem file, or a shipped task's name: {p.stem!r} is {shipped}."
+            )
         return p
     candidate = problems_dir() / f"{text}.toml"
     if not candidate.is_file():
-        names = ", ".join(name for name, _ in list_problems()) or "none"
+        shipped_names = [name for name, _ in list_problems()]
+        names = ", ".join(shipped_names) or "none"
+        hint = _did_you_mean(text, shipped_names).strip()
         raise ProblemFileError(
-            f"{text!r}: no shipped problem file of that name; expected one of the shipped tasks "
-            f"({names}) or the path to a TOML problem file (for a file in the current folder, "
-            f"write ./{text}.toml)."
+            f"{text!r}: no shipped problem file of that name{f' ({hint})' if hint else ''}; "
+            f"expected one of the shipped tasks ({names}) or the path to a TOML problem file "
+            f"(for a file in the current folder, write ./{text}.toml)."
         )
     return candidate
 

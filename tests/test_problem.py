@@ -339,3 +339,16 @@ def test_a_urdf_path_that_is_a_folder_says_so(tmp_path):
     path.write_text(ur5.read_text().replace('urdf = "robots/ur5.urdf"', 'urdf = "robots/no.urdf"'))
     with pytest.raises(ProblemFileError, match=r"no file .*robots/no\.urdf"):
         load_problem(path)
+
+
+def test_a_shipped_file_name_typed_as_a_path_points_to_the_task(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["check", "--task", "painting.toml"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "'painting.toml': no such file in the current folder" in err
+    assert f"'painting' is {problems_dir() / 'painting.toml'}" in err
+    assert cli.main(["check", "--task", "paintin"]) == 2
+    assert "did you mean painting?" in capsys.readouterr().err
+    (tmp_path / "painting.toml").write_text(PAINTING.read_text())  # a file here is used
+    assert resolve_task("painting.toml") == Path("painting.toml")
