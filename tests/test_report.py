@@ -564,7 +564,7 @@ def test_cli_bad_methods_exit_2_in_a_fresh_interpreter(tmp_path):
         capture_output=True, text=True, check=False,
     )
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines()[-1].startswith("rcopt design: error: method = ")
+    assert proc.stderr.strip().splitlines()[-1].startswith("rcopt design: error: --methods = ")
     assert not (tmp_path / "o").exists()
 
 
