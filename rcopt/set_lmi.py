@@ -4,40 +4,38 @@ r"""Decay-rate certificate of the mismatched error system over the uncertainty s
 ``[uncertainty]`` (link masses, centroidal inertias and a tip payload in a box, the ``[plant]``
 geometry; :class:`rcopt.problem.UncertaintySpec`) the error matrix :math:`A(\theta_2, p)` is not
 multi-affine in the plant parameters p (it contains :math:`M_p^{-1}`), so its vertices do not
-suffice, and one norm-bounded cover around the box's centre is too coarse beyond about
-:math:`\pm 2\,\%`. This module cuts the box into sub-boxes :math:`B_b` (centre :math:`p_b`)
-and, on every cell :math:`|\theta - \theta_k| \le g` of the theta2 grid of ``[0, pi]``, covers
-the matrices of the cell and the sub-box by a polytope plus a proven ball
-(:func:`certify_set_decay`, docs/plant-certificate.md "Decay rate over the uncertainty set").
+suffice. This module encloses, on every cell :math:`|\theta - \theta_k| \le g` of the theta2
+grid of ``[0, pi]`` and every sub-box of parameters, the one matrix through which A depends on
+the plant in a polytope whose vertices are computed exactly (:func:`w_enclosure`), and proves
+the LMI at those vertices (:func:`certify_set_decay`, docs/plant-certificate.md "Decay rate
+over the uncertainty set").
 
 **The variable.** With observer A the error matrix depends on the plant only through
 :math:`W = M_n - M_n M_p^{-1} M_n` (:math:`= N\,\Delta M`), and affinely: its blocks are
 ``-W Kd Kp``, ``W (Kp - Kd^2)``, ``-K + W M_n^-1 K + W Kd M_n^-1`` beside ``M_n^-1``
-(without observer ``R = I - M_n^-1 W``). W is small where the plant is close to the model, and
-its change along a cell is small too (M_n and M_p change together).
+(without observer ``R = I - M_n^-1 W``; :func:`error_matrix_of_W`). W is small where the plant
+is close to the model, and its change along a cell is small too (M_n and M_p change together).
 
-**The cover.** ``M_p(c, p) = M0(p) + M1(p) c`` (``c = cos theta2``) with ``M0``, ``M1``
-affine in p. On a cell, c lies in ``[c_lo, c_hi]`` (exact: cos is monotone on ``[0, pi]``),
-``dM = M_p(c, p) - M_p(c_k, p_b)`` is affine in p for fixed c and in c for fixed p, and with
-``X = M_p(c_k, p_b)^-1``:
-
-* ``M_p^-1 = X + L + R`` with ``L = -X dM X`` and, when ``b = max ||dM X|| < 1``, ``||R|| <=
-  a b / (1 - b)`` (``a = max ||L||``; ``D = M_p^-1 - X = -(X + D) dM X`` gives ``||D|| <=
-  a / (1 - b)`` and ``R = -D dM X``). The maxima of norms of matrices affine in each variable
-  separately are at the vertices of ``[c_lo, c_hi] x B_b`` (a convex function of each).
-* ``M_n = M_nk + delta M1_n`` (``delta = c - c_k``), so ``W = W_k + W_lin + W_rest`` with
-  ``W_lin = delta (M1_n - M1_n X M_nk - M_nk X M1_n) - M_nk L M_nk``, multi-affine in
-  ``(c, p)``: its values lie in the convex hull of its values at the vertices. The rest is
-  bounded by ``2 dm m a n + dm^2 m^2 (||X|| + a) + (n + dm m)^2 ||R||`` (``dm = max |delta|``,
-  ``m = ||M1_n||``, ``n = ||M_nk||``).
+**The enclosure.** ``M_p(c, p) = M0(p) + M1(p) c`` (``c = cos theta2``), ``M0``, ``M1``
+affine in p; on a cell, c lies in ``[c_lo, c_hi]`` (exact: cos is monotone on ``[0, pi]``).
+For a 2 x 2 matrix ``adj`` is linear and ``M adj(M) = det(M) I``, so
+``W = Num / det(M_p)`` with ``Num = det(M_p) M_n - M_n adj(M_p) M_n``: Num and ``det M_p``
+are polynomials in ``(c, p)`` (degree 3 in c, at most 2 in each p_i). In the tensor Bernstein
+basis of the cell x sub-box (``beta_j >= 0``, ``sum beta_j = 1``),
+``(Num, det) = sum_j beta_j (N_j, d_j)``; when every ``d_j > 0``,
+``W = sum_j lambda_j N_j / d_j`` with ``lambda_j = beta_j d_j / sum_k beta_k d_k``, a convex
+combination. So W lies in the convex hull of the points ``N_j / d_j`` (qhull's vertices, in the
+three entries of the symmetric W). There is no series and no remainder: only the rounding of
+the Bernstein transform (a ball of about 1e-9) and the change of ``M_n^-1`` over the cell at
+fixed W (the model's cover of :mod:`rcopt.plant_lmi`) remain as the between-grid radius, and
+neither grows with the box.
 
 The LMI ``A^T P + P A + 2 alpha P`` is affine in W for fixed ``M_n^-1``, so it holds on the hull
-if it holds at its vertices; the rest (``W_rest`` through A's linear part, and the change of
-``M_n^-1`` over the cell at fixed W, bounded as in :mod:`rcopt.plant_lmi`) enters as the
-between-grid term ``2 t r I`` of :func:`rcopt.plant_lmi.certify_plant_decay`, which solves the
-stacked (sub-box, cell, hull vertex) constraints. All sub-boxes use the block scaling of the
-plant of the file, so one common P is meaningful; if none exists, each sub-box gets its own P
-(the plant parameters do not change in time, so a P per sub-box certifies each plant).
+if it holds at its vertices; the radius enters as the term ``2 t r I`` of
+:func:`rcopt.plant_lmi.certify_plant_decay`, which solves the stacked (sub-box, cell, hull
+vertex) constraints. All sub-boxes use the block scaling of the plant of the file, so one
+common P is meaningful; if none exists, each sub-box gets its own P (the plant parameters do
+not change in time, so a P per sub-box certifies each plant).
 
 Scope: every plant of the box of ``[uncertainty]`` masses, inertias and payload (the other
 ranges of the sampled study, friction, disturbance, base, centres of mass, noise, do not enter
@@ -45,17 +43,17 @@ A), observer A or none, the configuration frozen as in :mod:`rcopt.plant_lmi`.
 
 Examples
 --------
-The box of painting_sweep.toml is far too wide (refused as soon as it needs more sub-boxes
-than the cap):
+The rows of the box of painting_sweep.toml: 91 cells of a 2-degree grid, each with the
+vertices of its polytope of W:
 
 >>> from rcopt.problem import load_problem, problems_dir
->>> from rcopt.set_lmi import ParameterBox, certify_set_decay
+>>> from rcopt.set_lmi import ParameterBox, sub_box_error_system
 >>> spec = load_problem(problems_dir() / "painting_sweep.toml")
 >>> ParameterBox.of(spec).vertices().shape
 (32, 5)
->>> cert = certify_set_decay(spec, max_boxes=2)
->>> cert.certified, cert.reason.split(" (")[0]
-(False, 'not certified: needed more than 2 sub-boxes')
+>>> rows = sub_box_error_system(spec, ParameterBox.of(spec))
+>>> rows.A.shape[1:], int(rows.A.shape[0]) > 91, bool(rows.radius.max() < 1)
+((6, 6), True, True)
 """
 
 from __future__ import annotations
@@ -87,6 +85,9 @@ __all__ = [
     "ParameterBox",
     "SubBoxDecay",
     "SetDecayCertificate",
+    "WEnclosure",
+    "error_matrix_of_W",
+    "w_enclosure",
     "sub_box_error_system",
     "certify_set_decay",
     "SET_DECAY_MAX_BOXES",
@@ -228,10 +229,11 @@ def _context(spec: ProblemSpec, grid_step_deg: float) -> _Context:
 class _BoxRows:
     box: ParameterBox
     A: np.ndarray  # (rows, nx, nx), scaled: A(theta_k, X_v) at the vertices of the X-polytope
-    radius: np.ndarray  # (rows,): the bound of the rest; inf where the Neumann bound fails
+    radius: np.ndarray  # (rows,): the bound of the rest; inf where det M_p is not proven > 0
     cell: np.ndarray  # (rows,): the grid point of each row
     split_axis: int
-    screened: bool  # passed the screening (else the rows are the centre's, not a proof)
+    screened: bool  # a proven enclosure (else the rows are the centre's, not a proof)
+    enclosure: WEnclosure | None = None
 
     @property
     def bounded(self) -> bool:
@@ -253,7 +255,7 @@ def _hull_points(points: np.ndarray) -> np.ndarray:
     """The vertices of the convex hull of points (n, 3) (all distinct points if degenerate)."""
     from scipy.spatial import ConvexHull, QhullError
 
-    pts = np.unique(np.round(points, 15), axis=0)
+    pts = np.unique(points, axis=0)
     if pts.shape[0] <= 4:
         return pts
     try:
@@ -262,49 +264,214 @@ def _hull_points(points: np.ndarray) -> np.ndarray:
         return pts
 
 
+def _bernstein_inverse(n: int) -> np.ndarray:
+    """``B^-1`` with ``B[k, j] = C(n, j) t_k^j (1 - t_k)^(n - j)``, ``t_k = k / n``: maps the
+    values of a polynomial of degree <= n at the nodes ``t_k`` to its Bernstein coefficients."""
+    if n == 0:
+        return np.ones((1, 1))
+    t = np.arange(n + 1) / n
+    j = np.arange(n + 1)
+    B = (np.array([math.comb(n, i) for i in j])[None, :] * t[:, None] ** j[None, :]
+         * (1.0 - t[:, None]) ** (n - j)[None, :])
+    return np.linalg.inv(B)
+
+
+def _p_degrees(ctx: _Context, box: ParameterBox) -> tuple[int, ...]:
+    """Degree of ``det M_p`` (and of the numerator of W) in each plant parameter.
+
+    ``M_p = [[a + 2 beta c, b + beta c], [b + beta c, b]]`` with (a, b, beta) affine in p
+    (:func:`rcopt.plant_ilc.inertia_matrices`), so ``det M_p = b (a - b) - beta^2 c^2``; its
+    coefficient of ``p_i^2`` is ``b_i (a_i - b_i) - beta_i^2 c^2`` (``a_i, b_i, beta_i`` the
+    slopes). Where that is exactly zero the degree is 1 (masses and inertias of link 1, the
+    inertia of link 2), else 2; a parameter of zero width has degree 0.
+    """
+    s0, s1 = ctx.slope
+    deg = []
+    for i in range(5):
+        if box.upper[i] == box.lower[i]:
+            deg.append(0)
+            continue
+        a, b, beta = s0[i][0, 0], s0[i][1, 1], s1[i][0, 1]
+        structured = (s0[i][0, 1] == b and s1[i][0, 0] == 2 * beta and s1[i][1, 1] == 0.0
+                      and s1[i][1, 0] == beta)
+        deg.append(1 if structured and b * (a - b) == 0.0 and beta == 0.0 else 2)
+    return tuple(deg)
+
+
+def error_matrix_of_W(Minv_n: np.ndarray, W: np.ndarray, Kp: np.ndarray, Kd: np.ndarray,
+          k: np.ndarray | None) -> np.ndarray:
+    """The error matrix as a function of ``W = M_n - M_n M_p^-1 M_n`` and ``M_n^-1`` (batched).
+
+    Observer A: ``[[0, I, 0], [-Kp, -Kd, M_n^-1], [-W Kd Kp, W (Kp - Kd^2), -K + W M_n^-1 K
+    + W Kd M_n^-1]]``; no observer: ``[[0, I], [-R Kp, -R Kd]]``, ``R = I - M_n^-1 W``. Equal
+    to :func:`rcopt.plant_lmi._A` at the plant whose W it is (tests/test_set_lmi.py).
+    """
+    n = W.shape[-1]
+    Kp_, Kd_ = np.diag(Kp), np.diag(Kd)
+    Minv_n = np.broadcast_to(Minv_n, W.shape)
+    if k is None:
+        R = np.eye(n) - Minv_n @ W
+        A = np.zeros(W.shape[:-2] + (2 * n, 2 * n))
+        A[..., :n, n:] = np.eye(n)
+        A[..., n:, :n] = -R @ Kp_
+        A[..., n:, n:] = -R @ Kd_
+        return A
+    A = np.zeros(W.shape[:-2] + (3 * n, 3 * n))
+    A[..., :n, n : 2 * n] = np.eye(n)
+    A[..., n : 2 * n, :n] = -Kp_
+    A[..., n : 2 * n, n : 2 * n] = -Kd_
+    A[..., n : 2 * n, 2 * n :] = Minv_n
+    A[..., 2 * n :, :n] = -W @ Kd_ @ Kp_
+    A[..., 2 * n :, n : 2 * n] = W @ (Kp_ - Kd_ @ Kd_)
+    A[..., 2 * n :, 2 * n :] = -np.diag(k) + W @ Minv_n @ np.diag(k) + W @ Kd_ @ Minv_n
+    return A
+
+
+@dataclass(frozen=True, eq=False)
+class WEnclosure:
+    """The proven polytope of ``W(theta2, p)`` over every cell of the grid and a parameter box.
+
+    Attributes
+    ----------
+    points : list of numpy.ndarray, shape (n_i, 3)
+        Per grid cell: the hull vertices, entries ``(W11, W12, W22)`` (W is symmetric); every
+        ``W(c, p)`` with c in the cell's exact range of ``cos theta2`` and p in the box lies in
+        their convex hull, up to ``rounding``.
+    det_range : numpy.ndarray, shape (K, 2)
+        Proven bounds of ``det M_p`` per cell (the smallest and largest Bernstein coefficient).
+    rounding : numpy.ndarray, shape (K,)
+        Bound of the floating-point error of the points (2-norm of W), a ball added to the hull.
+    degrees : tuple of int
+        Bernstein degrees in ``(c, m1, m2, I1, I2, m_L)``.
+    """
+
+    points: list[np.ndarray]
+    det_range: np.ndarray
+    rounding: np.ndarray
+    degrees: tuple[int, ...]
+
+    def W(self, i: int) -> np.ndarray:
+        """The hull vertices of cell i as symmetric matrices, shape (n_i, 2, 2)."""
+        h = self.points[i]
+        W = np.empty((h.shape[0], 2, 2))
+        W[:, 0, 0], W[:, 0, 1], W[:, 1, 0], W[:, 1, 1] = h[:, 0], h[:, 1], h[:, 1], h[:, 2]
+        return W
+
+
+def _bernstein_coefficients(ctx: _Context, box: ParameterBox
+                            ) -> tuple[np.ndarray, np.ndarray, tuple[int, ...], float]:
+    """Tensor Bernstein coefficients of ``(Num11, Num12, Num22, det M_p)`` on every cell x box.
+
+    Returns the coefficients, shape (K, 4, d_1 + 1, ..., d_5 + 1, 4) (axis 1: c), the largest
+    magnitude of the terms of each component at the nodes, shape (K, 4) (for the rounding
+    bound), the degrees ``(3, d_1, ..., d_5)`` and the growth factor ``prod ||B^-1||_inf`` of
+    the transform.
+    """
+    dp = _p_degrees(ctx, box)
+    degrees = (3,) + dp
+    K = ctx.grid.size
+    # nodes per parameter axis, and the plants on the tensor grid
+    axes = [box.lower[i] + (np.arange(dp[i] + 1) / max(dp[i], 1)) * (box.upper[i] - box.lower[i])
+            for i in range(5)]
+    P = np.array(list(itertools.product(*axes)))  # (np_, 5)
+    M0, M1 = ctx.M(P)  # (np_, 2, 2)
+    t = np.arange(4) / 3.0
+    c = ctx.c_ends[:, 0, None] + t[None, :] * (ctx.c_ends[:, 1] - ctx.c_ends[:, 0])[:, None]
+    cc = c[:, :, None, None, None]  # (K, 4, 1, 1, 1)
+    Mp = M0[None, None] + cc * M1[None, None]  # (K, 4, np_, 2, 2)
+    Mn = (ctx.model[0][None, None] + c[:, :, None, None] * ctx.model[1][None, None])[:, :, None]
+    det = Mp[..., 0, 0] * Mp[..., 1, 1] - Mp[..., 0, 1] * Mp[..., 1, 0]
+    adj = np.empty_like(Mp)
+    adj[..., 0, 0], adj[..., 1, 1] = Mp[..., 1, 1], Mp[..., 0, 0]
+    adj[..., 0, 1], adj[..., 1, 0] = -Mp[..., 0, 1], -Mp[..., 1, 0]
+    num = det[..., None, None] * Mn - Mn @ adj @ Mn
+    vals = np.stack([num[..., 0, 0], num[..., 0, 1], num[..., 1, 1], det], axis=-1)
+    vals = vals.reshape((K, 4) + tuple(d + 1 for d in dp) + (4,))
+    # magnitudes of the terms (before the cancellation in Num), for the rounding bound
+    aMn = np.abs(Mn)
+    mag_num = np.abs(det)[..., None, None] * aMn + aMn @ np.abs(adj) @ aMn
+    mag = np.stack([mag_num[..., 0, 0], mag_num[..., 0, 1], mag_num[..., 1, 1],
+                    np.abs(Mp[..., 0, 0] * Mp[..., 1, 1]) + Mp[..., 0, 1] ** 2], axis=-1)
+    # values at the nodes -> tensor Bernstein coefficients, one axis at a time
+    coef = vals
+    growth = 1.0
+    for ax, n in enumerate(degrees):
+        Binv = _bernstein_inverse(n)
+        growth *= float(np.max(np.sum(np.abs(Binv), axis=1)))
+        coef = np.moveaxis(np.tensordot(coef, Binv, axes=([ax + 1], [1])), -1, ax + 1)
+    return coef, np.max(mag.reshape(K, -1, 4), axis=1), degrees, growth
+
+
+def w_enclosure(ctx: _Context, box: ParameterBox) -> WEnclosure | None:
+    r"""Per cell, a polytope that contains ``W(c, p)`` for every c of the cell, p of the box.
+
+    ``W = M_n - M_n M_p^-1 M_n = Num / det M_p`` with ``Num = det(M_p) M_n - M_n adj(M_p) M_n``
+    (``adj`` of a 2 x 2 is linear, ``M_p adj M_p = det M_p I``). Both Num and ``det M_p`` are
+    polynomials in ``(c, p)`` of degree 3 in c and :func:`_p_degrees` in each p_i, so with the
+    tensor Bernstein basis ``beta_j >= 0``, ``sum beta_j = 1`` on the cell x box:
+    ``(Num, det) = sum_j beta_j (N_j, d_j)`` (the coefficients, exact interpolation at the
+    tensor nodes). If every ``d_j > 0`` then ``W = sum_j lambda_j N_j / d_j`` with
+    ``lambda_j = beta_j d_j / sum_k beta_k d_k``, a convex combination: W lies in the convex
+    hull of the points ``N_j / d_j``. No Neumann series, no remainder: the enclosure is exact
+    at the box's vertices and loose only by the Bernstein form's O(width^2) gap.
+
+    Returns None if some ``d_j <= 0`` (the sub-box must be split).
+    """
+    coef, big, degrees, growth = _bernstein_coefficients(ctx, box)
+    K = ctx.grid.size
+    coef = coef.reshape(K, -1, 4)
+    d = coef[..., 3]
+    # floating point: a node value is off by a few eps times the magnitude of its terms, and
+    # each coefficient is a sum of at most prod(n + 1) products of node values and B^-1's
+    # entries (at most growth times the largest in absolute sum)
+    eps = np.finfo(float).eps
+    n_terms = float(np.prod([n + 1 for n in degrees]))
+    err = 4 * (n_terms + 16) * eps * growth * big  # (K, 4): absolute, per component
+    d_lo = np.min(d, axis=1) - err[:, 3]
+    if not np.all(d_lo > 0):
+        return None
+    pts = coef[..., :3] / d[..., None]
+    # |N/d - N'/d'| <= |N - N'| / d' + |N| |d - d'| / (d d'); a symmetric 2x2 with entries at
+    # most e has norm at most 2 e
+    nmax = np.max(np.abs(coef[..., :3]), axis=(1, 2))
+    rounding = 2.0 * (np.max(err[:, :3], axis=1) / d_lo + nmax * err[:, 3] / d_lo**2)
+    rounding = rounding + 8 * eps * np.max(np.abs(pts), axis=(1, 2))
+    points = [_hull_points(pts[i]) for i in range(K)]
+    return WEnclosure(points=points, det_range=np.stack([d_lo, np.max(d, axis=1)], axis=1),
+                      rounding=rounding, degrees=degrees)
+
+
 def _box_rows(ctx: _Context, box: ParameterBox) -> _BoxRows:
+    """The rows of the decay LMI of one sub-box (:func:`sub_box_error_system`)."""
     nrm = lambda X: np.linalg.norm(X, 2, axis=(-2, -1))  # noqa: E731
     K = ctx.grid.size
-    M0c, M1c = ctx.M(box.centre)
-    Mp = M0c[None] + ctx.c[:, None, None] * M1c[None]  # (K, 2, 2) at (theta_k, p_b)
-    X = np.linalg.inv(Mp)
-    V0, V1 = ctx.M(box.vertices())  # (nv, 2, 2)
-    ce = ctx.c_ends[:, :, None, None, None]  # (K, 2, 1, 1, 1)
-    dM = V0[None, None] + ce * V1[None, None] - Mp[:, None, None]  # (K, 2, nv, 2, 2)
-    Xb = X[:, None, None]
-    # M_p^-1 = X + L + R: L = -X dM X is multi-affine in (c, p), ||R|| <= ||D|| b <= a b/(1-b)
-    L = -(Xb @ dM @ Xb)
-    a = np.max(nrm(L), axis=(1, 2))
-    b = np.max(nrm(dM @ Xb), axis=(1, 2))
-    ok = b < 1.0
-    rho = np.where(ok, a * b / np.where(ok, 1.0 - b, 1.0), np.inf)
-    # W = M_n - M_n M_p^-1 M_n (= N dM); with M_n = M_nk + delta M1_n, delta = c - c_k:
-    # W = W_k + W_lin + W_rest, W_lin = delta (M1_n - M1_n X M_nk - M_nk X M1_n) - M_nk L M_nk
-    # (multi-affine in (c, p): its values lie in the hull of its vertex values) and
-    # ||W_rest|| <= 2 dm m1 a n + dm^2 m1^2 (||X|| + a) + (n + dm m1)^2 rho
-    Mnk, M1n = ctx.Mn, ctx.model[1]
-    delta = (ctx.c_ends - ctx.c[:, None])[:, :, None, None, None]
-    G = M1n - M1n @ X @ Mnk - Mnk @ X @ M1n  # (K, 2, 2)
-    Wlin = delta * G[:, None, None] - Mnk[:, None, None] @ L @ Mnk[:, None, None]
-    Wk = Mnk - Mnk @ X @ Mnk
-    dm = np.max(np.abs(ctx.c_ends - ctx.c[:, None]), axis=1)
-    m1, n, nx_ = float(np.linalg.norm(M1n, 2)), nrm(Mnk), nrm(X)
-    rho_w = 2 * dm * m1 * a * n + dm**2 * m1**2 * (nx_ + a) + (n + dm * m1) ** 2 * rho
-    ent = Wlin[..., [0, 0, 1], [0, 1, 1]].reshape(K, -1, 3)  # (K, 2 nv, 3): W11, W12, W22
-    Kp_, Kd_ = np.diag(ctx.Kp), np.diag(ctx.Kd)
-    nKp, nKd = np.linalg.norm(Kp_, 2), np.linalg.norm(Kd_, 2)
     tb = ctx.block_scaling
     tvec = np.repeat(tb, 2)
-    # the rest: W_rest through A's linear part in W, and M_n^-1's change at fixed W
-    Wall = Wk[:, None] + Wlin.reshape(K, -1, 2, 2)
-    w = np.max(nrm(Wall), axis=1) + rho_w  # sup ||W|| (convex: at a vertex, plus the ball)
-    rw, rn, nmi = rho_w, ctx.r_n, nrm(ctx.Minv_n)
+    # the axis along which the box's half-width moves W most (dW = M_n X E_i X M_n at the centre)
+    M0c, M1c = ctx.M(box.centre)
+    X = np.linalg.inv(M0c[None] + ctx.c[:, None, None] * M1c[None])
+    E = ctx.slope[0][:, None] + ctx.c[None, :, None, None] * ctx.slope[1][:, None]  # (5, K, 2, 2)
+    share = 0.5 * (box.upper - box.lower) * np.max(
+        nrm(ctx.Mn[None] @ X[None] @ E @ X[None] @ ctx.Mn[None]), axis=1)
+    split_axis = int(np.argmax(share))
+    enc = w_enclosure(ctx, box)
+    Wc = ctx.Mn - ctx.Mn @ X @ ctx.Mn
+    Ac = error_matrix_of_W(ctx.Minv_n, Wc, ctx.Kp, ctx.Kd, ctx.k)
+    Ac = Ac * tvec[None, None, :] / tvec[None, :, None]
+    if enc is None:  # det M_p not proven positive: the centre rows only, never solved
+        return _BoxRows(box=box, A=Ac, radius=np.full(K, np.inf), cell=np.arange(K),
+                        split_axis=split_axis, screened=False, enclosure=None)
+    # the rest: the change of M_n^-1 over the cell at fixed W (bound r_n of the model's cover),
+    # and the rounding ball of the enclosure through A's linear part in W
+    rw = enc.rounding
+    w = np.array([np.max(nrm(enc.W(i))) for i in range(K)]) + rw  # sup ||W|| (convex)
+    Kp_, Kd_ = np.diag(ctx.Kp), np.diag(ctx.Kd)
+    nKp, nKd = np.linalg.norm(Kp_, 2), np.linalg.norm(Kd_, 2)
+    rn, nmi = ctx.r_n, nrm(ctx.Minv_n)
     if ctx.k is None:
-        # R = M_p^-1 M_n = I - M_n^-1 W
-        dR = nmi * rw + rn * w + rn * rw
+        dR = nmi * rw + rn * w + rn * rw  # R = I - M_n^-1 W
         blocks = {(1, 0): dR * nKp, (1, 1): dR * nKd}
     else:
-        # blocks (2,0) = -W Kd Kp, (2,1) = W (Kp - Kd^2), (2,2) = -K + W M_n^-1 K + W Kd M_n^-1
         kk = float(np.max(np.abs(ctx.k)))
         blocks = {
             (1, 2): rn,
@@ -312,35 +479,16 @@ def _box_rows(ctx: _Context, box: ParameterBox) -> _BoxRows:
             (2, 1): rw * np.linalg.norm(Kp_ - Kd_ @ Kd_, 2),
             (2, 2): (rw * nmi + w * rn + rw * rn) * (kk + nKd),
         }
-    with np.errstate(invalid="ignore"):
-        r = np.sqrt(sum((v * tb[jj] / tb[ii]) ** 2 for (ii, jj), v in blocks.items()))
-    r = np.where(ok, r, np.inf)
-    # screening at the centre plant: a radius no P tolerates (see _BoxRows.hopeless)
-    Ac = _A(Mnk, Mp, ctx.Kp, ctx.Kd, ctx.k) * tvec[None, None, :] / tvec[None, :, None]
-    sym = 0.5 * (Ac + np.transpose(Ac, (0, 2, 1)))
-    screened = bool(np.all(ok) and np.all(r < -np.linalg.eigvalsh(sym)[:, 0]))
+    r = np.sqrt(sum((v * tb[jj] / tb[ii]) ** 2 for (ii, jj), v in blocks.items()))
     A_rows, r_rows, cells = [], [], []
-    for i in range(K) if screened else []:
-        hull = _hull_points(ent[i])
-        Wv = np.empty((hull.shape[0], 2, 2))
-        Wv[:, 0, 0], Wv[:, 0, 1], Wv[:, 1, 0], Wv[:, 1, 1] = (
-            hull[:, 0], hull[:, 1], hull[:, 1], hull[:, 2])
-        Wv = Wk[i] + Wv
-        mi = ctx.Minv_n[i]
-        Xv = mi @ (Mnk[i] - Wv) @ mi  # the M_p^-1 with this W at M_nk: A is affine in W
-        A = _A(np.broadcast_to(Mnk[i], Xv.shape), np.linalg.inv(Xv), ctx.Kp, ctx.Kd, ctx.k)
+    for i in range(K):
+        A = error_matrix_of_W(ctx.Minv_n[i], enc.W(i), ctx.Kp, ctx.Kd, ctx.k)
         A_rows.append(A * tvec[None, None, :] / tvec[None, :, None])
         r_rows.append(np.full(A.shape[0], r[i]))
         cells.append(np.full(A.shape[0], i))
-    if not screened:  # the centre rows only: the box is halved, never solved
-        A_rows, r_rows, cells = [Ac], [np.where(ok, r, np.inf)], [np.arange(K)]
-    # the axis whose half-width moves M_p^-1 most (over every cell and both ends of c)
-    hw = 0.5 * (box.upper - box.lower)
-    E = ctx.slope[0][None, None] + ctx.c_ends[:, :, None, None, None] * ctx.slope[1][None, None]
-    share = hw * np.max(nrm(X[:, None, None] @ E @ X[:, None, None]), axis=(0, 1))
     return _BoxRows(box=box, A=np.concatenate(A_rows), radius=np.concatenate(r_rows),
-                    cell=np.concatenate(cells), split_axis=int(np.argmax(share)),
-                    screened=screened)
+                    cell=np.concatenate(cells), split_axis=split_axis, screened=True,
+                    enclosure=enc)
 
 
 def sub_box_error_system(
@@ -352,9 +500,9 @@ def sub_box_error_system(
     the hull that covers the cell and the sub-box (module docstring), in the block scaling of
     the plant of the file; ``radius[j]`` is the proven bound of the rest. If the LMI holds at
     every row with its radius, it holds for every theta2 and every plant of the sub-box.
-    ``radius`` is ``inf`` where the Neumann bound fails (``b >= 1``); where the screening finds
-    a radius no P tolerates the rows are the centre plant's only (they prove nothing and
-    :func:`certify_set_decay` halves such a sub-box).
+    Where ``det M_p`` is not proven positive on the sub-box the rows are the centre plant's
+    with ``radius = inf`` (they prove nothing and :func:`certify_set_decay` halves such a
+    sub-box).
 
     Raises
     ------
@@ -526,8 +674,8 @@ def certify_set_decay(
 ) -> SetDecayCertificate:
     """Decay rate of the mismatched error system, proven for every plant of a parameter box.
 
-    1. Halve the box (along the axis that moves ``M_p^-1`` most) until every sub-box has a
-       finite Neumann bound on every cell and no row whose radius exceeds
+    1. Halve the box (along the axis whose half-width moves W most) until every sub-box has
+       ``det M_p`` proven positive (:func:`w_enclosure`) and no row whose radius exceeds
        ``-lambda_min(sym A)`` (no P could satisfy it) (:func:`sub_box_error_system`).
     2. Solve one SDP with a common P over every (sub-box, grid point, hull vertex)
        (:func:`rcopt.plant_lmi.certify_plant_decay`: bisection on alpha, numpy re-check).
@@ -603,7 +751,7 @@ def certify_set_decay(
                     f"set has a between-grid radius no P tolerates on the {ctx.grid.size}-point "
                     "grid; no partition of the box can certify it", [])
     if rows is None:
-        return too_many(max_boxes + 1, [], "on wider ones the Neumann bound of M_p^-1 fails "
+        return too_many(max_boxes + 1, [], "on wider ones det M_p is not proven positive "
                         "or the radius exceeds what any P tolerates")
     if _abscissa(rows) >= 0:
         return fail(f"the frozen error system has spectral abscissa {_abscissa(rows):.4g} 1/s "
