@@ -59,6 +59,7 @@ from rcopt.stability import (
 if TYPE_CHECKING:  # pragma: no cover
     from rcopt.box_certificate import BoxCertificate, JointBox
     from rcopt.problem import ProblemSpec
+    from rcopt.set_gain_lmi import SetGainCertificate
     from rcopt.set_lmi import SetDecayCertificate
     from rcopt.trial import TrialSetup
 
@@ -196,6 +197,11 @@ class StabilityReport:
     set_decay : SetDecayCertificate or None
         Decay-rate LMI over the masses, inertias and payload of ``[uncertainty]``, by sub-boxes
         (:func:`rcopt.set_lmi.certify_set_decay`; scope ``"set"`` only).
+    set_gain : SetGainCertificate or None
+        The gain LMI and first-trial error bound for every plant of those masses, inertias and
+        payload, with friction, disturbance and base motion at the largest of their
+        ``[uncertainty]`` ranges (:func:`rcopt.set_gain_lmi.certify_set_gain`; scope ``"set"``
+        only).
     robustness : RobustnessMargins or None
         Largest uniform mass error and payload with monotone learning, when asked for.
     parameters : dict
@@ -227,6 +233,7 @@ class StabilityReport:
     plant_decay: PlantDecayCertificate | None = field(default=None, repr=False)
     plant_gain: PlantGainCertificate | None = field(default=None, repr=False)
     set_decay: SetDecayCertificate | None = field(default=None, repr=False)
+    set_gain: SetGainCertificate | None = field(default=None, repr=False)
     robustness: RobustnessMargins | None = field(default=None, repr=False)
     parameters: dict[str, Any] = field(default_factory=dict, repr=False)
     saturation: dict[str, Any] = field(default_factory=dict, repr=False)
@@ -275,6 +282,15 @@ class StabilityReport:
             rows.append([
                 "decay rate, uncertainty set", "yes" if sd.certified else "no",
                 f"alpha = {sd.alpha:.4g} 1/s ({sd.n_boxes} sub-boxes)", sd.reason,
+            ])
+        sg = self.set_gain
+        if sg is not None:
+            g = sg.gain
+            rows.append([
+                "gain LMI, uncertainty set", "yes" if sg.certified else "no",
+                "-" if not sg.certified else
+                f"|e| <= {_fmt_vec(g.error_bound)} rad (inputs <= {_fmt_vec(g.input_bound)} "
+                f"N m, alpha = {g.alpha:.4g} 1/s)", sg.reason or "first trial, unsaturated",
             ])
         pg = self.plant_gain
         if pg is not None:
@@ -325,6 +341,16 @@ class StabilityReport:
                    f"payload of [uncertainty] ({sd.n_boxes} sub-boxes, "
                    + ("one common P)" if sd.common_P else "one P per sub-box)")
                    if sd.certified else f"NOT CERTIFIED: {sd.reason}")
+            )
+        sg = self.set_gain
+        if sg is not None:
+            g = sg.gain
+            lines.append(
+                f"  {'gain, uncertainty set':<30} "
+                + (f"|e| <= {_fmt_vec(g.error_bound)} rad, |de| <= "
+                   f"{_fmt_vec(g.rate_error_bound)} rad/s in the first trial for every plant of "
+                   f"the set (inputs <= {_fmt_vec(g.input_bound)} N m; alpha = "
+                   f"{_fmt(g.alpha)} 1/s)" if sg.certified else f"NOT CERTIFIED: {sg.reason}")
             )
         pg = self.plant_gain
         if pg is not None:
@@ -689,6 +715,20 @@ def _plant_gain(
     return certify_plant_gain(gsys, inputs), "", time.perf_counter() - t
 
 
+def _set_gain(spec: ProblemSpec, setup: TrialSetup | None
+              ) -> tuple[SetGainCertificate | None, str, float]:
+    """The gain LMI over the set (None with the reason when the loop is not covered)."""
+    from rcopt.set_gain_lmi import certify_set_gain
+
+    t = time.perf_counter()
+    X, _ = _reference_samples(spec, setup)
+    try:
+        sg = certify_set_gain(spec, np.max(np.abs(X[1]), axis=1), np.max(np.abs(X[2]), axis=1))
+    except InputError as err:
+        return None, str(err), time.perf_counter() - t
+    return sg, "", time.perf_counter() - t
+
+
 def _plant_parts(
     spec: ProblemSpec, scope: str, setup: TrialSetup | None = None
 ) -> tuple[PlantIlcAnalysis, PlantDecayCertificate | None, str, float]:
@@ -743,8 +783,10 @@ def certify_problem(
     ``"set"``
         learning: every plant of ``[uncertainty]`` (proven, exact rho range); decay LMI: every
         plant of its masses, inertias and payload (:func:`rcopt.set_lmi.certify_set_decay`,
-        sub-boxes; the plant of the file's is reported beside it); gain LMI: the plant of the
-        file only.
+        exact polytopes of W per theta2 cell; the plant of the file's is reported beside it);
+        gain LMI: every plant of those masses, inertias and payload with friction, disturbance
+        and base motion at the largest of their ranges
+        (:func:`rcopt.set_gain_lmi.certify_set_gain`), and the plant of the file's.
     ``"nominal"``
         everything for the nominal model (the LMIs of :mod:`rcopt.stability` and the lifted
         ILC analysis), the nominal certificate.
@@ -896,7 +938,17 @@ def certify_problem(
         report.timings_s["set_decay_lmi"] = time.perf_counter() - t
     pgain, why_gain, t_gain = _plant_gain(spec, setup)
     report.timings_s["plant_gain_lmi"] = t_gain
-    if pgain is None:
+    sgain, why_sgain = None, ""
+    if scope == "set":
+        sgain, why_sgain, report.timings_s["set_gain_lmi"] = _set_gain(spec, setup)
+    if scope == "set" and sgain is not None:
+        gain_cover = ("uncertainty set (its masses, inertias and payload; friction, "
+                      "disturbance and base motion at the largest of their ranges; "
+                      + PLANT_GAIN_INPUTS + ")")
+        if sgain.gain.not_covered:
+            gain_cover = ("only for the " + gain_cover + "; not covered: "
+                          + ", ".join(sgain.gain.not_covered))
+    elif pgain is None:
         gain_cover = "not covered"
     else:
         gain_cover = (("only for the plant of the file" if scope == "set" else "plant of the file")
@@ -917,6 +969,11 @@ def certify_problem(
         reasons.append(f"gain LMI for the plant of the file: not covered: {why_gain}")
     elif not pgain.certified:
         reasons.append(f"gain LMI for the plant of the file: {pgain.reason}")
+    if scope == "set":
+        if sgain is None:
+            reasons.append(f"gain LMI for the uncertainty set: not covered: {why_sgain}")
+        elif not sgain.certified:
+            reasons.append(f"gain LMI for the uncertainty set: {sgain.reason}")
     if not pil.certified:
         reasons.append(f"learning law for the {pil.scope}: {pil.verdict}: {pil.reason}")
     if not pil.analysed:
@@ -937,7 +994,7 @@ def certify_problem(
         report.timings_s["robustness"] = rob.elapsed_s
     return dataclasses.replace(
         report, coverage=coverage, plant_ilc=pil, plant_decay=pdec, plant_gain=pgain,
-        set_decay=sdec, robustness=rob,
+        set_decay=sdec, set_gain=sgain, robustness=rob,
         certified=not reasons, reasons=tuple(reasons), **extra,
     )
 
@@ -1065,8 +1122,10 @@ def _plant_dict(report: StabilityReport) -> dict[str, Any] | None:
     pd = report.plant_decay
     pg = report.plant_gain
     sd = report.set_decay
+    sg = report.set_gain
     return {
         "set_decay": None if sd is None else sd.as_dict(),
+        "set_gain": None if sg is None else sg.as_dict(),
         "gain": None if pg is None else {
             "scope": pg.scope,
             "certified": pg.certified,
@@ -1303,6 +1362,23 @@ def render_markdown(report: StabilityReport, *, figure: str | None = FIGURE) -> 
                    f"{sd.n_sampled} sampled plant-configuration pairs: largest eigenvalue "
                    f"{sd.sampled_max_eig:.3g})." if sd.certified else
                    f"not certified: {sd.reason}.")
+            )
+        sg = report.set_gain
+        if sg is not None:
+            g = sg.gain
+            lines.append("")
+            lines.append(
+                "Gain LMI for every plant of the masses, inertias and payload of [uncertainty] "
+                "(friction, disturbance amplitude and base vibration at the largest of their "
+                f"ranges, as bounded inputs; {sg.n_rows} rows on {sg.grid_points} points of "
+                "theta2): "
+                + (f"alpha = {g.alpha:.4g} 1/s; inputs |w| <= {_fmt_vec(g.input_bound)} N m; "
+                   f"first-trial error |e| <= {_fmt_vec(g.error_bound)} rad, |de| <= "
+                   f"{_fmt_vec(g.rate_error_bound)} rad/s (proven, unsaturated; direct check "
+                   f"at {sg.n_sampled} sampled pairs: largest eigenvalue "
+                   f"{sg.sampled_max_eig:.3g})." if sg.certified else
+                   f"not certified: {sg.reason}.")
+                + ("" if not g.not_covered else " Not covered: " + ", ".join(g.not_covered) + ".")
             )
         pg = report.plant_gain
         if pg is not None:

@@ -58,10 +58,15 @@ __all__ = [
     "certify_set_gain",
     "SET_GAIN_GRID_STEP_DEG",
     "SET_GAIN_SAMPLES",
+    "SET_GAIN_ALPHA_FRACTIONS",
 ]
 
-#: theta2 grid step of the gain LMI over the set, degrees.
-SET_GAIN_GRID_STEP_DEG = 2.0
+#: theta2 grid step of the gain LMI over the set, degrees (on 2 degrees the between-grid term
+#: leaves no P for painting_sweep's set even at alpha = 0.2 times the spectral bound).
+SET_GAIN_GRID_STEP_DEG = 1.0
+
+#: Decay rates tried, as fractions of the spectral bound over the rows (one solve each).
+SET_GAIN_ALPHA_FRACTIONS = (0.2,)
 
 #: Random plants of the box (besides its vertices) in the direct check of the accepted P.
 SET_GAIN_SAMPLES = 40
@@ -305,7 +310,7 @@ class SetGainCertificate:
 def certify_set_gain(
     spec: ProblemSpec, dq_ref: np.ndarray, ddq_ref: np.ndarray, *,
     box: ParameterBox | None = None, grid_step_deg: float = SET_GAIN_GRID_STEP_DEG,
-    seed: int = 0,
+    alpha_fractions: tuple[float, ...] = SET_GAIN_ALPHA_FRACTIONS, seed: int = 0,
 ) -> SetGainCertificate:
     """The gain LMI and the first trial's error bound for every plant of the box.
 
@@ -323,6 +328,8 @@ def certify_set_gain(
         Default :meth:`ParameterBox.of`.
     grid_step_deg : float
         theta2 grid step, degrees.
+    alpha_fractions : tuple of float
+        Decay rates tried (:func:`rcopt.plant_lmi.certify_plant_gain`).
     seed : int
         Seed of the sampled plants of the direct check.
     """
@@ -330,9 +337,13 @@ def certify_set_gain(
     box = ParameterBox.of(spec) if box is None else box
     system = set_gain_system(spec, box=box, grid_step_deg=grid_step_deg)
     inputs = set_input_bounds(spec, dq_ref, ddq_ref, box=box)
-    g = dataclasses.replace(certify_plant_gain(system, inputs), scope="uncertainty set")
+    g = dataclasses.replace(certify_plant_gain(system, inputs, alpha_fractions=alpha_fractions),
+                            scope="uncertainty set")
     sampled, n_sampled = math.nan, 0
     reason = g.reason
+    if not g.certified:
+        reason += (f"; over the set the inputs at zero rate error are W0 = "
+                   f"{np.array2string(g.input_scale, precision=4)} N m")
     if g.certified:
         sampled, n_sampled = _sampled_max_eig(spec, box, system, inputs, g, seed)
         if not sampled < 0:
@@ -349,7 +360,7 @@ def _sampled_max_eig(spec: ProblemSpec, box: ParameterBox, system: PlantGainSyst
                      inputs: PlantInputBounds, g: PlantGainCertificate,
                      seed: int) -> tuple[float, int]:
     """The dissipation LMI at sampled plants and dense theta2, with the certificate's scaling."""
-    ctx = _context(spec, SET_GAIN_GRID_STEP_DEG)
+    ctx = _context(spec, 2.0)  # only its model and M(p) are used
     rng = np.random.default_rng(seed)
     width = box.upper - box.lower
     plants = np.concatenate([box.vertices(),
