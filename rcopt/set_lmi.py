@@ -540,7 +540,8 @@ class SubBoxDecay:
     P : numpy.ndarray or None
         Its own P (None when the common P covers it).
     max_radius : float
-        Largest proven ``||A(theta, p) - A(theta_k, p_b)||`` over its cells.
+        Largest between-grid radius of its rows (scaled): the change of ``M_n^-1`` over a
+        cell at fixed W and the polytope's rounding ball.
     """
 
     box: ParameterBox
@@ -578,7 +579,8 @@ class SetDecayCertificate:
     max_boxes : int
         The cap on the number of sub-boxes.
     abscissa : float
-        Largest real part of the eigenvalues over the sub-box centres and the grid, 1/s.
+        Largest real part of the eigenvalues over the rows (at the vertices of the polytopes
+        of W on every cell), 1/s.
     worst_check : float
         Largest proven ``lambda_max(...) + 2 ||P|| r`` over every (sub-box, grid point), < 0.
     sampled_max_eig : float
@@ -754,8 +756,9 @@ def certify_set_decay(
         return too_many(max_boxes + 1, [], "on wider ones det M_p is not proven positive "
                         "or the radius exceeds what any P tolerates")
     if _abscissa(rows) >= 0:
-        return fail(f"the frozen error system has spectral abscissa {_abscissa(rows):.4g} 1/s "
-                    ">= 0 at a sub-box centre", rows)
+        return fail(f"not certified: the frozen error system has spectral abscissa "
+                    f"{_abscissa(rows):.4g} 1/s >= 0 at a vertex of the polytope of W; no P "
+                    "satisfies that row", rows)
     common = certify_plant_decay(_as_system(ctx, rows), tolerance=tolerance)
     n_solves += common.n_solves
     while not common.certified:

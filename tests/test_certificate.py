@@ -525,24 +525,25 @@ def test_uncertainty_set_scope(capsys):
 
 @pytest.mark.slow
 def test_uncertainty_set_scope_decides_the_decay_lmi_over_the_set(tmp_path, capsys):
-    """--scope set: the learning law over [uncertainty] holds for +-10 %, but the decay LMI over
-    the set is refused (the sub-box cover needs more sub-boxes than the cap), so the verdict
-    is NOT CERTIFIED with that reason; the gain LMI stays for the plant of the file only."""
+    """--scope set: the learning law and the decay LMI over [uncertainty] hold for +-10 %
+    (rcopt.set_lmi's exact polytope of W), but the gain LMI over the set is refused (its
+    rate-error bound has no fixed point, docs/plant-certificate.md), so the verdict is NOT
+    CERTIFIED with that reason."""
     small = cert.certify_problem(load_problem(_variant(tmp_path, _uncertainty(0.1), name="s.toml")),
                                  scope="set")
-    assert not small.certified and small.scope == cert.SET_SCOPE and small.partial
+    assert not small.certified and small.scope == cert.SET_SCOPE
     assert small.plant_ilc.scope == "uncertainty set" and small.plant_ilc.certified
-    assert small.set_decay is not None and not small.set_decay.certified
-    (why,) = [r for r in small.reasons if r.startswith("decay LMI for the uncertainty set")]
-    assert "needed more than" in why and "sub-boxes" in why
-    assert small.verdict_line() == (
-        f"NOT CERTIFIED for {cert.SET_SCOPE}; "
-        f"the gain LMI only for the plant of the file ({cert.PLANT_GAIN_INPUTS})"
-    )
+    assert small.set_decay is not None and small.set_decay.certified
+    assert small.set_gain is not None and not small.set_gain.certified
+    (why,) = [r for r in small.reasons if r.startswith("gain LMI for the uncertainty set")]
+    assert "fixed point" in why and "W0 = " in why
+    assert small.verdict_line().startswith(f"NOT CERTIFIED for {cert.SET_SCOPE}")
+    assert "only for the plant of the file" not in small.verdict_line()
     d = cert.certificate_dict(small)
     assert d["scope_key"] == "set" and d["parameters"]["uncertainty"]["mass_scale_max"] == [1.1,
                                                                                            1.1]
-    assert d["plant"]["set_decay"]["certified"] is False
+    assert d["plant"]["set_decay"]["certified"] is True
+    assert d["plant"]["set_gain"]["certified"] is False
     jsonschema.validate(d, CERTIFICATE_SCHEMA)
     # a set beyond the robustness margin of the shipped design (about 22 %) is refused
     path = _variant(tmp_path, _uncertainty(0.3), name="l.toml")

@@ -196,16 +196,39 @@ def test_the_sweep_set_decay_is_certified_and_holds_at_random_plants():
     for s in c.sub_boxes:
         P = c.P if c.common_P else s.P
         assert _sampled_check(spec, s.box, P, c.scaling, s.alpha if not c.common_P else c.alpha,
-                              spec.observer.gain and np.asarray(spec.observer.gain, float),
-                              rng) < 0
+                              _context(spec, 2.0).k, rng) < 0
 
 
 @pytest.mark.slow
-def test_the_sweep_set_gain_is_certified_and_its_bound_covers_the_file_plant():
+def test_the_sweep_set_gain_is_refused_at_the_fixed_point_with_its_inputs_named():
+    # docs/plant-certificate.md "The gain LMI over the uncertainty set": the LMI has a P, but
+    # the rate-error bound from the set's inputs (3.6 times the file's) has no fixed point
     spec = load_problem(SWEEP)
     X, _ = _reference_samples(spec, None)
     dq, ddq = np.max(np.abs(X[1]), axis=1), np.max(np.abs(X[2]), axis=1)
     c = certify_set_gain(spec, dq, ddq)
-    assert c.certified and c.sampled_max_eig < 0 and c.gain.scope == "uncertainty set"
-    g = c.gain
-    assert np.all(g.error_bound > 0) and np.all(np.isfinite(g.error_bound))
+    assert not c.certified and c.gain.scope == "uncertainty set" and c.n_rows > 181
+    assert "fixed point" in c.reason and "W0 = " in c.reason
+    np.testing.assert_allclose(c.gain.input_scale, [325.69, 166.19], rtol=1e-4)
+
+
+@pytest.mark.slow
+def test_the_set_gain_on_a_single_plant_certifies_like_the_plant_of_the_file():
+    # a box of zero width at the plant of the file: the W-form rows, the vertex maxima of the
+    # inputs and the direct check give the plant's certificate (its error bound within 25 %)
+    from rcopt.certificate import PLANT_GAIN_GRID_STEP_DEG
+    from rcopt.plant_lmi import certify_plant_gain, plant_gain_system
+
+    spec = load_problem(PAINTING)
+    t = spec.plant.resolved(spec.robot)
+    p = np.array([*t["masses"], *t["inertias"], 0.0])
+    X, _ = _reference_samples(spec, None)
+    dq, ddq = np.max(np.abs(X[1]), axis=1), np.max(np.abs(X[2]), axis=1)
+    c = certify_set_gain(spec, dq, ddq, box=ParameterBox(lower=p, upper=p),
+                         alpha_fractions=(0.4,))
+    ref = certify_plant_gain(plant_gain_system(spec, grid_step_deg=PLANT_GAIN_GRID_STEP_DEG),
+                             plant_input_bounds(spec, dq, ddq))
+    assert c.certified and ref.certified and c.sampled_max_eig < 0
+    np.testing.assert_allclose(c.gain.input_scale, ref.input_scale, rtol=1e-12)
+    assert np.all(c.gain.error_bound < 1.25 * ref.error_bound)
+    assert np.all(c.gain.error_bound > 0.75 * ref.error_bound)
