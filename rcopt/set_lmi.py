@@ -91,6 +91,7 @@ __all__ = [
     "sub_box_error_system",
     "certify_set_decay",
     "SET_DECAY_MAX_BOXES",
+    "SET_DECAY_SDP_MARGIN",
 ]
 
 #: The plant parameters of a box, in order (kg, kg, kg m^2, kg m^2, kg).
@@ -98,6 +99,12 @@ PARAMETER_NAMES = ("mass_1_kg", "mass_2_kg", "inertia_1_kg_m2", "inertia_2_kg_m2
 
 #: Default cap on the number of sub-boxes of :func:`certify_set_decay`.
 SET_DECAY_MAX_BOXES = 32
+
+#: The SDP's margin ``-(A^T P + P A + 2 alpha P + 2 t r I) >= margin I`` over the set: with
+#: thousands of LMI blocks Clarabel's "optimal" P can miss the default 1e-7 by a few 1e-7 in
+#: the numpy re-check (measured: 6.5e-7 on painting_sweep's box), so the set asks for more
+#: room; the re-check decides either way.
+SET_DECAY_SDP_MARGIN = 1e-5
 
 #: Plants sampled per sub-box (besides its vertices) for the direct check of the accepted P.
 SET_DECAY_SAMPLES = 40
@@ -759,14 +766,16 @@ def certify_set_decay(
         return fail(f"not certified: the frozen error system has spectral abscissa "
                     f"{_abscissa(rows):.4g} 1/s >= 0 at a vertex of the polytope of W; no P "
                     "satisfies that row", rows)
-    common = certify_plant_decay(_as_system(ctx, rows), tolerance=tolerance)
+    common = certify_plant_decay(_as_system(ctx, rows), tolerance=tolerance,
+                                     margin=SET_DECAY_SDP_MARGIN)
     n_solves += common.n_solves
     while not common.certified:
         failed = []
         for r in rows:
             key = _key(r.box)
             if key not in boxes_of:
-                boxes_of[key] = certify_plant_decay(_as_system(ctx, [r]), tolerance=tolerance)
+                boxes_of[key] = certify_plant_decay(_as_system(ctx, [r]), tolerance=tolerance,
+                                                    margin=SET_DECAY_SDP_MARGIN)
                 n_solves += boxes_of[key].n_solves
             if not boxes_of[key].certified:
                 failed.append(r)
@@ -776,7 +785,8 @@ def certify_set_decay(
         for r in failed:
             c = r.box.centre
             point = _box_rows(ctx, ParameterBox(lower=c, upper=c))
-            alone = certify_plant_decay(_as_system(ctx, [point]), tolerance=1.0)
+            alone = certify_plant_decay(_as_system(ctx, [point]), tolerance=1.0,
+                                        margin=SET_DECAY_SDP_MARGIN)
             n_solves += alone.n_solves
             if not (point.screened and alone.certified):
                 return fail(f"not certified: the decay LMI on the {ctx.grid.size}-point grid "
@@ -794,7 +804,8 @@ def certify_set_decay(
             return too_many(len(keep) + 2 * len(failed), rows,
                             "the LMI of a sub-box is infeasible until its radius shrinks")
         rows = new
-        common = certify_plant_decay(_as_system(ctx, rows), tolerance=tolerance)
+        common = certify_plant_decay(_as_system(ctx, rows), tolerance=tolerance,
+                                     margin=SET_DECAY_SDP_MARGIN)
         n_solves += common.n_solves
     rng = np.random.default_rng(seed)
     if common.certified:
