@@ -24,6 +24,20 @@ one), so its maximum over the box is at a vertex: :func:`set_input_bounds` takes
 of each term over the box's vertices (each computed by
 :func:`rcopt.plant_lmi.plant_input_bounds` for that plant, the payload folded into link 2
 exactly as :func:`rcopt.sweep` does), so ``W(E)`` bounds ``|w|`` for every plant of the box.
+
+Examples
+--------
+The inputs at zero rate error over painting_sweep.toml's set against its plant of the file
+(reference peaks 2.2 / 1.2 rad/s and 17 / 10.7 rad/s^2), N m per joint:
+
+>>> from rcopt.plant_lmi import plant_input_bounds
+>>> from rcopt.problem import load_problem, problems_dir
+>>> from rcopt.set_gain_lmi import set_input_bounds
+>>> spec = load_problem(problems_dir() / "painting_sweep.toml")
+>>> set_input_bounds(spec, [2.2, 1.2], [17.0, 10.7]).bound(0.0).round(1)
+array([325.4, 165.8])
+>>> plant_input_bounds(spec, [2.2, 1.2], [17.0, 10.7]).bound(0.0).round(1)
+array([90.7, 44.3])
 """
 
 from __future__ import annotations

@@ -525,25 +525,25 @@ def test_uncertainty_set_scope(capsys):
 
 @pytest.mark.slow
 def test_uncertainty_set_scope_decides_the_decay_lmi_over_the_set(tmp_path, capsys):
-    """--scope set: the learning law and the decay LMI over [uncertainty] hold for +-10 %
-    (rcopt.set_lmi's exact polytope of W), but the gain LMI over the set is refused (its
-    rate-error bound has no fixed point, docs/plant-certificate.md), so the verdict is NOT
-    CERTIFIED with that reason."""
+    """--scope set: the learning law, the decay LMI (rcopt.set_lmi's exact polytope of W) and
+    the gain LMI over [uncertainty] all hold for +-10 % masses and inertias, so the verdict is
+    CERTIFIED for the set; a set beyond the learning law's robustness margin is refused."""
     small = cert.certify_problem(load_problem(_variant(tmp_path, _uncertainty(0.1), name="s.toml")),
                                  scope="set")
-    assert not small.certified and small.scope == cert.SET_SCOPE
+    assert small.certified, small.reasons
+    assert small.scope == cert.SET_SCOPE
     assert small.plant_ilc.scope == "uncertainty set" and small.plant_ilc.certified
     assert small.set_decay is not None and small.set_decay.certified
-    assert small.set_gain is not None and not small.set_gain.certified
-    (why,) = [r for r in small.reasons if r.startswith("gain LMI for the uncertainty set")]
-    assert "fixed point" in why and "W0 = " in why
-    assert small.verdict_line().startswith(f"NOT CERTIFIED for {cert.SET_SCOPE}")
+    assert small.set_decay.sampled_max_eig < 0
+    assert small.set_gain is not None and small.set_gain.certified
+    assert small.set_gain.sampled_max_eig < 0 and small.set_gain.gain.scope == "uncertainty set"
+    assert small.verdict_line().startswith(f"CERTIFIED for {cert.SET_SCOPE}")
     assert "only for the plant of the file" not in small.verdict_line()
     d = cert.certificate_dict(small)
     assert d["scope_key"] == "set" and d["parameters"]["uncertainty"]["mass_scale_max"] == [1.1,
                                                                                            1.1]
     assert d["plant"]["set_decay"]["certified"] is True
-    assert d["plant"]["set_gain"]["certified"] is False
+    assert d["plant"]["set_gain"]["certified"] is True
     jsonschema.validate(d, CERTIFICATE_SCHEMA)
     # a set beyond the robustness margin of the shipped design (about 22 %) is refused
     path = _variant(tmp_path, _uncertainty(0.3), name="l.toml")
