@@ -215,7 +215,9 @@ def test_the_sweep_set_gain_is_refused_at_the_fixed_point_with_its_inputs_named(
 @pytest.mark.slow
 def test_the_set_gain_on_a_single_plant_certifies_like_the_plant_of_the_file():
     # a box of zero width at the plant of the file: the W-form rows, the vertex maxima of the
-    # inputs and the direct check give the plant's certificate (its error bound within 25 %)
+    # inputs and the direct check certify the plant too. The bound is tighter than the plant's
+    # own (measured 0.142 against 0.223 rad): the polytope follows W exactly across a cell, so
+    # only the change of M_n^-1 is left in the between-grid radius
     from rcopt.certificate import PLANT_GAIN_GRID_STEP_DEG
     from rcopt.plant_lmi import certify_plant_gain, plant_gain_system
 
@@ -230,5 +232,5 @@ def test_the_set_gain_on_a_single_plant_certifies_like_the_plant_of_the_file():
                              plant_input_bounds(spec, dq, ddq))
     assert c.certified and ref.certified and c.sampled_max_eig < 0
     np.testing.assert_allclose(c.gain.input_scale, ref.input_scale, rtol=1e-12)
-    assert np.all(c.gain.error_bound < 1.25 * ref.error_bound)
-    assert np.all(c.gain.error_bound > 0.75 * ref.error_bound)
+    assert np.all(c.gain.error_bound < ref.error_bound)
+    assert np.all(c.gain.error_bound > 0.5 * ref.error_bound)
