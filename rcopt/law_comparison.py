@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from rcopt._validation import check_scalar
+from rcopt._validation import check_choice, check_scalar
 from rcopt.certificate import StabilityReport, with_learning_law
 from rcopt.errors import DivergenceError, InputError
 from rcopt.learning import GradientILC, NormOptimalILC, TrialMap, TrialPoint, operator_norm
@@ -43,6 +43,7 @@ from rcopt.learning.analysis import (
     norm_optimal_convergence,
     norm_optimal_plant_convergence,
 )
+from rcopt.learning.plant_symbol import plant_symbol_condition
 from rcopt.problem import LAWS, ProblemSpec
 from rcopt.simulation import SimulationResult, learning_law, plant_rollout, simulate
 from rcopt.trial import TrialSetup, trial_setup
@@ -291,7 +292,7 @@ class LawConditions:
     disturbance), a lower bound, per N m; None for the PD law."""
     conditions: tuple[LawConvergence, ...] = ()
     """The law's own analyses (:mod:`rcopt.learning.analysis`), the model's conditions first,
-    then the plant's condition (status "not analysed" at the trial's size)."""
+    then the plant's condition (:func:`plant_condition`)."""
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: name, holds, each condition (value, limit, margin, status, scope,
@@ -326,10 +327,12 @@ def law_conditions(
       model) needs R + S > 0 (checked at load) and S = 0; the contraction along the top
       singular direction, :math:`r/(r + q\hat\sigma^2)`, is reported.
 
-    For either, the condition on the plant of the file (:func:`plant_condition`: the law's
-    map with the plant's trial map :math:`G_p` in place of G, around the plant's first trial)
-    is evaluated matrix-free at the trial's size: an estimate (a lower bound of the norm), so
-    it is shown but never certifies. Not checked: the linearisation around later trials.
+    For either, the condition on the plant of the file (:func:`plant_condition`): proven for
+    the long-horizon operator of the frozen loop at every configuration
+    (:mod:`rcopt.learning.plant_symbol`, status "proven (long-horizon symbol)": shown, with
+    its margin, but it does not certify the finite trial), or, where that analysis does not
+    cover the loop, the Lanczos estimate at the trial's size (a lower bound of the norm, so
+    shown but never certifying). Not checked: the linearisation around later trials.
     """
     name = spec.ilc.law
     if name == "pd":
@@ -337,17 +340,29 @@ def law_conditions(
                              jacobian_norm=None)
     setup = trial_setup(spec) if setup is None else setup
     law = learning_law(setup, name, backend=backend)
+    shape = (setup.n_steps + 1, setup.n_joints)
+    step, est0 = None, None
+    if isinstance(law, GradientILC):  # the law's step, also for the plant condition
+        est0 = law.jacobian_norm(law.point(None), np.zeros(shape))
+        if law.step_rule == "norm":
+            step = law.step_fraction / est0.norm**2
+    plant_cond = plant_condition(law, setup, backend=backend, step_size=step)
+    if plant_cond.status == "proven (long-horizon symbol)":
+        first = ("the finite horizon of the trial on the plant: the plant condition is proven "
+                 "for the long-horizon (bi-infinite) operator of the frozen loop, at every "
+                 "configuration, not for the N-sample trial nor along the moving arm "
+                 "(rcopt.learning.plant_symbol)")
+    else:
+        first = ("a proven bound of the condition on the plant (the update's map with the "
+                 "plant's trial map G_p in place of the model's G): it is estimated (a Lanczos "
+                 "lower bound of the norm), so the plant is not certified on it")
     not_checked = (
-        "a proven bound of the condition on the plant (the update's map with the plant's "
-        "trial map G_p in place of the model's G): it is estimated (a Lanczos lower bound of "
-        "the norm), so the plant is not certified on it",
+        first,
         "the linearisation around later trials (checked at u_l = 0 without disturbance)",
     )
-    plant_cond = plant_condition(law, setup, backend=backend)
-    shape = (setup.n_steps + 1, setup.n_joints)
     if isinstance(law, GradientILC):
         pt = law.point(None)
-        est = law.jacobian_norm(pt, np.zeros(shape))
+        est = est0
         phi = law.step_fraction
         # the law's own analysis (rcopt.learning.analysis): an upper bound of beta ||G||^2
         # with a stated failure probability for the fixed step, phi < 2 for a line search
@@ -405,8 +420,17 @@ def law_conditions(
 
 
 def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
-                    lanczos_steps: int = 40) -> LawConvergence:
-    r"""The model-based law's condition on the plant of the file, at the trial's size.
+                    lanczos_steps: int = 40, method: str = "symbol",
+                    step_size: float | None = None) -> LawConvergence:
+    r"""The model-based law's condition on the plant of the file.
+
+    ``method = "symbol"`` (default): the proven long-horizon condition of the frozen loop,
+    :func:`rcopt.learning.plant_symbol.plant_symbol_condition` (status "proven (long-horizon
+    symbol)"; the gradient law's beta is ``step_size`` or ``phi / ||G||^2`` from the power
+    method on the model's nominal trial); where that analysis does not cover the loop (observer
+    B, unequal gains or weights, more joints) it falls back to the estimate below.
+
+    ``method = "lanczos"``: the condition at the trial's size, estimated:
 
     Both maps are linearised around the plant's first trial (u_l = 0, the nominal draws: no
     noise, the file's disturbance), where the law takes its first step: :math:`G_p` of the
@@ -430,6 +454,10 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
     lanczos_steps : int
         Most Lanczos steps (two products with the error map each, and one Riccati sweep
         each way for the norm-optimal law's H^-1).
+    method : {"symbol", "lanczos"}
+        The proven long-horizon symbol, or the Lanczos estimate at the trial's size.
+    step_size : float, optional
+        The gradient law's beta for ``"symbol"`` (default: from the power method).
 
     Returns
     -------
@@ -445,6 +473,21 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
         return _plant_not_analysed(name, "||e_(i+1)|| <= ||e_i|| on the plant",
                                    "the line-search step depends on each trial's error; the "
                                    "plant condition is analysed for the fixed-step rule only")
+    check_choice("method", method, ("symbol", "lanczos"))
+    if method == "symbol":
+        if name == "gradient":
+            if step_size is None:
+                shape0 = (setup.n_steps + 1, setup.n_joints)
+                est0 = law.jacobian_norm(law.point(None), np.zeros(shape0))
+                step_size = law.step_fraction / est0.norm**2
+            opts: dict[str, Any] = {"step_size": step_size}
+        else:
+            opts = {"q_e": law.q_e, "r": law.r, "s": law.s,
+                    "relaxation": law.schedule.fractions}
+        sym = plant_symbol_condition(setup.spec, name, **opts)
+        if sym.status != "not analysed":
+            return dataclasses.replace(sym, reason=f"{sym.reason}; {time.perf_counter() - t0:.3g}"
+                                       " s in all")
     n, N = setup.n_joints, setup.n_steps
     shape = (N + 1, n)
     u0 = np.zeros(shape)

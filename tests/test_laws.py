@@ -356,17 +356,17 @@ def test_law_conditions_say_what_is_and_is_not_checked(painting, name):
     lines = cond.lines()
     assert lines[0] == f"learning law {name}: the checked conditions hold"
     assert "the certificate's ILC analysis above is the PD law's" in lines[1]
-    assert any("not checked: a proven bound of the condition on the plant" in ln
+    assert any("not checked: the finite horizon of the trial on the plant" in ln
                for ln in lines)
     plant = [c for c in cond.conditions if c.scope == "plant of the file"]
-    assert len(plant) == 1 and plant[0].status == "estimated", plant
+    assert len(plant) == 1 and plant[0].status == "proven (long-horizon symbol)", plant
     assert any(ln.startswith(f"  checked: {name} law, plant of the file") for ln in lines)
     if name == "norm-optimal":  # the files' schedule: every fraction it uses is named
         assert spec.ilc.relaxation_final == 0.05
         model = cond.conditions[0]
         assert model.holds and "step fractions g = 1, 0.05" in model.reason
         assert any("step fractions g = 1, 0.05, per g and joint" in ln for ln in lines)
-        assert cond.conditions[-1].condition == "||I - g G_p H^-1 G^T Q_e||_Q <= 1"
+        assert cond.conditions[-1].condition.startswith("sup |1 - kappa P_rho/P_1| < 1")
     # the estimate is a lower bound of ||G||_2, close to the dense value at this horizon
     law = learning_law(dataclasses.replace(short, spec=spec), name, backend="vm")
     tm = law.trial_map if name == "gradient" else law.solver.trial_map

@@ -120,8 +120,10 @@ __all__ = [
     "norm_optimal_plant_convergence",
 ]
 
-#: What a result's ``status`` can be.
-STATUSES = ("proven", "estimated", "not analysed")
+#: What a result's ``status`` can be: "proven" (for the scope stated), "proven (long-horizon
+#: symbol)" (the bi-infinite operator of the frozen loop, :mod:`rcopt.learning.plant_symbol`:
+#: not the finite trial, so it does not certify), "estimated", "not analysed".
+STATUSES = ("proven", "proven (long-horizon symbol)", "estimated", "not analysed")
 
 #: Largest lifted size for which :meth:`JacobianOperator.matrix` forms the dense matrix.
 DENSE_MAX = 4000

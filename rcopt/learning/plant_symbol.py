@@ -1,0 +1,745 @@
+r"""The model-based laws' convergence condition for the plant: a proven long-horizon symbol bound.
+
+The gradient law (:mod:`rcopt.learning.gradient`, fixed step) and the norm-optimal law
+(:mod:`rcopt.learning.norm_optimal`) step on the **model's** Jacobian G while the error is the
+**plant's**. This module proves, for the plant of the file (or every plant of
+``[uncertainty]``), the frozen-configuration, long-horizon version of their monotone
+convergence, with the frozen mode loops :mod:`rcopt.plant_ilc` builds for the PD law (the same
+RK4-sampled loop, observer A included).
+
+**The frozen loop in joint space.** At a frozen configuration the learning torque u_l reaches
+the error through :math:`w = M_n^{-1}u_l` and, per eigenvector of :math:`M_p^{-1}M_n`
+(eigenvalue :math:`\rho_j`), the scalar mode loop :math:`P_\rho(z) = c(zI-\Phi_\rho)^{-1}
+\Gamma_\rho`, :math:`c = [1, 0, 0]` (:func:`rcopt.plant_ilc.mode_loop` with output e). With
+T the eigenvectors normalised by :math:`T^TM_nT = I` and :math:`D = \mathrm{diag}(P_{\rho_j})`,
+the long-horizon symbols (Laurent operators, :math:`G^T \leftrightarrow G(z)^*`) are
+
+.. math::
+
+    G(z) = P_1(z)\,M_n^{-1}, \qquad G_p(z) = T D(z) T^{-1} M_n^{-1} .
+
+Gradient law, :math:`u^+ = u - \beta G^Te` (Euclidean adjoint, as the law computes it):
+
+.. math::
+
+    L(z) = I - \beta G_p G^* = I - \beta\,\overline{P_1}\, T D T^{-1}\, M_n^{-2} .
+
+Norm-optimal law with :math:`Q_e = qI`, :math:`R = rI`, S = 0 and step fraction g,
+:math:`\Delta u = -gH^{-1}G^TQ_e e`, :math:`H = G^TQ_eG + R`:
+
+.. math::
+
+    L(z) = I - g\,\overline{P_1}\, T D T^{-1}\,(|P_1|^2 I + \varepsilon M_n^2)^{-1},
+    \qquad \varepsilon = r/q .
+
+Both are :math:`L = I - FA` with F normal in the :math:`M_n` inner product (eigenvalues
+:math:`f_j`, eigenvectors T) and A a positive function of :math:`M_n` (self-adjoint in that
+inner product, eigenvalues in :math:`[a_-, a_+]`); the modes do **not** decouple (A and F do not
+commute unless M_n is a multiple of I or :math:`\rho` is the same for both modes). In the norm
+:math:`\lVert x\rVert_W^2 = x^*M_nAx`,
+
+.. math::
+
+    A - L^*AL = A\,(F + F^* - F^*AF)\,A \succeq A\,(F + F^* - a_+F^*F)\,A ,
+
+and :math:`F + F^* - a_+F^*F = \sum_j (2\,\mathrm{Re} f_j - a_+|f_j|^2)\,P_j`: L is
+non-expansive in the W-norm at that frequency if :math:`|1 - a_+f_j| \le 1` for both modes.
+Write :math:`a_+f_j = \kappa_\omega\Delta_j` with the mismatch :math:`\Delta_j =
+P_{\rho_j}/P_1` and the model's own learning gain :math:`\kappa_\omega = \beta|P_1|^2/
+\lambda_{\min}(M_n)^2` (gradient) or :math:`g|P_1|^2/(|P_1|^2 + \varepsilon\lambda_{\min}^2)`
+(norm-optimal), both in :math:`(0, \kappa]`, :math:`\kappa = \beta\sup|P_1|^2/\lambda_{\min}^2`
+or :math:`g_{\max}`. Since :math:`|1 - a\Delta|^2 = 1 - a(2\mathrm{Re}\Delta - a|\Delta|^2)`
+is decreasing in the condition on a, one number decides every frequency and every gain below
+:math:`\kappa`:
+
+.. math::
+
+    s = \sup_{|z|=1,\ \rho\in[\rho_-,\rho_+]} |1 - \kappa\,P_\rho(z)/P_1(z)| \le 1 ,
+
+and with :math:`s < 1` the W-norm of the error at frequency :math:`\omega` contracts per trial
+by at least :math:`\sqrt{1 - (\kappa_\omega/\kappa)(1 - s^2)\,a_-/a_+}`: the plant keeps a
+fixed fraction of the model's own per-frequency learning. :func:`mismatch_symbol_bound`
+proves an upper bound of s by the cells of :func:`rcopt.plant_ilc.symbol_bound` (the RK4
+matrices as exact polynomials in :math:`\rho`, a resolvent bound per cell), applied to
+:math:`P_\rho` and to :math:`P_1`; :func:`model_gain_bound` proves :math:`\sup|P_1|` for the
+gradient law's :math:`\kappa`. :math:`\lambda_{\min}(M_n(\theta_2))` is concave in
+:math:`\cos\theta_2` (M_n is affine in it), so its minimum over the configurations is at an
+end of the range.
+
+**Why a normalised symbol, and the "<= 1" of the nominal condition.** The error map itself has
+:math:`\sup_\omega\lVert L(z)\rVert = 1` already on the model: where :math:`|P_1| \to 0` (high
+frequency) the law learns nothing and :math:`|1 - \kappa_\omega| \to 1`; a bound such as
+0.99997 on that norm would not be a certificate (the margin rule of :mod:`rcopt.plant_ilc`).
+The number s has a real margin on the model (:math:`|1 - \kappa|`, 0 for the full step) and
+is what the verdict compares against ``1 - margin``. The unreachable first sample e(t_0) of the
+finite trial is a boundary effect of the horizon, outside the long-horizon symbol.
+
+**What is covered.** The frozen configuration (M_n, M_p held, as the PD law's analysis) over
+every configuration, the bi-infinite (long-horizon) operator, the linearisation the law steps
+on taken equal to the nominal loop's (its operating point drops out of the frozen loop). Not
+covered: the finite horizon (the adjoint is anti-causal, so the trial's :math:`G_pG^T` is the
+compression of :math:`G_pP_NG^T`, which depends on N, not a compression of the Laurent
+operator: unlike the PD law's causal :math:`I - S_\Delta H`, a finite-section argument does not
+apply), the variation of M along the trajectory, the line-search rules (their step depends on
+each trial's error: not a fixed linear map), weights that differ between joints, S > 0.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.linalg import eigh, matrix_balance
+
+from rcopt._validation import check_choice, check_scalar
+from rcopt.errors import InputError
+from rcopt.learning.analysis import LawConvergence, _result
+from rcopt.plant_ilc import (
+    SCOPES,
+    InertiaRatioRange,
+    _mode_matrices,
+    _rk4_polynomials,
+    _spectral_norm,
+    inertia_matrices,
+    inertia_ratio_range,
+    rk4_discretise,
+    uncertainty_vertices,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from rcopt.problem import ProblemSpec
+
+__all__ = [
+    "STATUS",
+    "GainBound",
+    "MismatchSymbolBound",
+    "PlantSymbolAnalysis",
+    "mismatch_symbol",
+    "model_gain_bound",
+    "mismatch_symbol_bound",
+    "plant_symbol_analysis",
+    "plant_symbol_condition",
+]
+
+#: The status of a condition proven by the long-horizon symbol (it is not the finite trial's).
+STATUS = "proven (long-horizon symbol)"
+
+
+# --------------------------------------------------------------------------------------------
+# Cells of (frequency, rho): the e-output mode loop and a bound of its variation
+# --------------------------------------------------------------------------------------------
+
+
+class _Loop:
+    """The e-output mode loop ``A(rho) = A0 + rho A1``, balanced (H(z) is unchanged)."""
+
+    def __init__(self, Kp: float, Kd: float, observer_gain: float | None, h: float) -> None:
+        A0, A1, B0, B1 = _mode_matrices(float(Kp), float(Kd),
+                                        None if observer_gain is None else float(observer_gain))
+        n = A0.shape[0]
+        C = np.zeros(n)
+        C[0] = 1.0
+        _, (scale, _) = matrix_balance(np.abs(A0) + np.abs(A1), permute=False, separate=True)
+        self.A0 = (A0 * scale[None, :]) / scale[:, None]
+        self.A1 = (A1 * scale[None, :]) / scale[:, None]
+        self.B0, self.B1, self.C = B0 / scale, B1 / scale, C * scale
+        self.h = h
+
+    def stable(self, rho: float) -> bool:
+        Phi, _ = rk4_discretise(self.A0 + rho * self.A1, self.B0 + rho * self.B1, self.h)
+        return bool(np.max(np.abs(np.linalg.eigvals(Phi))) < 1.0 - 1e-12)
+
+    def cells(self, w: np.ndarray, dw: np.ndarray, r: np.ndarray, dr: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per cell: P at the centre, a proven bound of |P - P_c| on the cell (inf where the
+        resolvent bound fails), and the parts of the bound due to frequency and to rho
+        (the bound of :func:`rcopt.plant_ilc.symbol_bound`, output e)."""
+        h = self.h
+        n = self.A0.shape[0]
+        Phi_p, Gam_p = _rk4_polynomials(r, self.A0, self.A1, self.B0, self.B1, h)
+        powers = dr[:, None] ** np.arange(1, 5)[None]
+        eps_phi = np.sum(_spectral_norm(Phi_p[:, 1:]) * powers, axis=1)
+        eps_gam = np.sum(np.linalg.norm(Gam_p[:, 1:], axis=2) * powers, axis=1)
+        z = np.exp(1j * w * h)
+        Rc = np.linalg.inv(z[:, None, None] * np.eye(n)[None] - Phi_p[:, 0])
+        nR = _spectral_norm(Rc)
+        RG = np.einsum("bij,bj->bi", Rc, Gam_p[:, 0])
+        CR = np.einsum("j,bji->bi", self.C, Rc)
+        Pc = RG @ self.C
+        dz = 2.0 * np.sin(np.minimum(0.5 * dw * h, 0.5 * math.pi))
+        eps = dz + eps_phi
+        ok = eps * nR < 1.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            nRG = (np.linalg.norm(RG, axis=1) + nR * eps_gam) / (1.0 - eps * nR)
+            nCR = np.linalg.norm(CR, axis=1)
+            dP = nCR * (eps * nRG + eps_gam)
+        dP = np.where(ok, dP * (1.0 + 1e-12) + 1e-300, np.inf)
+        return Pc, dP, nCR * dz * nRG, nCR * (eps_phi * nRG + eps_gam)
+
+
+def _pmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Product of two polynomials in (z, t) given as coefficient arrays [power of z, of t]."""
+    out = np.zeros((a.shape[0] + b.shape[0] - 1, a.shape[1] + b.shape[1] - 1))
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if a[i, j] != 0.0:
+                out[i : i + b.shape[0], j : j + b.shape[1]] += a[i, j] * b
+    return out
+
+
+def _padd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.zeros((max(a.shape[0], b.shape[0]), max(a.shape[1], b.shape[1])))
+    out[: a.shape[0], : a.shape[1]] += a
+    out[: b.shape[0], : b.shape[1]] += b
+    return out
+
+
+def _pdet(m: list[list[np.ndarray]]) -> np.ndarray:
+    """Determinant of a small matrix of polynomials (Laplace expansion along the first row)."""
+    if len(m) == 1:
+        return m[0][0]
+    out = np.zeros((1, 1))
+    for j in range(len(m)):
+        minor = [row[:j] + row[j + 1 :] for row in m[1:]]
+        term = _pmul(m[0][j], _pdet(minor))
+        out = _padd(out, term if j % 2 == 0 else -term)
+    return out
+
+
+class _Mismatch:
+    r""":math:`\Delta_\rho(z) = P_\rho(z)/P_1(z)` from exact polynomials in (z, rho).
+
+    :math:`P_\rho = n_\rho(z)/a_\rho(z)` with :math:`a_\rho = \det(zI - \Phi_\rho)` and
+    :math:`n_\rho = c\,\mathrm{adj}(zI - \Phi_\rho)\Gamma_\rho`, polynomials in z and
+    :math:`t = \rho - \rho_0` (RK4: :math:`\Phi`, :math:`\Gamma` of degree 4 in rho), so
+    :math:`\Delta = n_\rho a_1/(a_\rho n_1)`. On a cell the Taylor expansion of a polynomial
+    about the centre is finite, so :math:`|F(z, \rho) - F(z_c, \rho_c)| \le
+    \sum_{(k, m) \ne 0} |F_{km}|\,d_z^k d_\rho^m` exactly (:math:`F_{km}` the Taylor
+    coefficients at the centre, :math:`|z - z_c| \le d_z`). Unlike a resolvent norm bound this
+    keeps the cancellations inside :math:`c(zI - \Phi)^{-1}\Gamma` (a loop of relative degree
+    two: :math:`|P| \sim h^2` at high frequency while :math:`\lVert\Gamma\rVert \sim h`).
+    """
+
+    def __init__(self, loop: _Loop, rho0: float) -> None:
+        h, self.rho0 = loop.h, float(rho0)
+        self._h = h
+        Phi, Gam = _rk4_polynomials(np.array([self.rho0]), loop.A0, loop.A1, loop.B0,
+                                    loop.B1, h)
+        Phi, Gam = Phi[0], Gam[0]  # (5, n, n), (5, n): coefficients in t = rho - rho0
+        n = Phi.shape[1]
+        M = [[np.zeros((2, 5)) for _ in range(n)] for _ in range(n)]
+        for i in range(n):
+            for j in range(n):
+                M[i][j][0] = -Phi[:, i, j]
+            M[i][i][1, 0] += 1.0
+        self.a = _pdet(M)
+        num = np.zeros((1, 1))
+        for i in np.flatnonzero(loop.C):
+            for j in range(n):  # adj(M)[i, j] = (-1)^(i+j) det(M without row j and column i)
+                minor = [row[:i] + row[i + 1 :] for k, row in enumerate(M) if k != j]
+                cof = _pdet(minor) * ((-1) ** (i + j) * loop.C[i])
+                num = _padd(num, _pmul(cof, Gam[:, j][None, :]))
+        self.n = num
+        t1 = 1.0 - self.rho0  # the model: rho = 1
+        self.a1 = self.a @ t1 ** np.arange(self.a.shape[1])
+        self.n1 = self.n @ t1 ** np.arange(self.n.shape[1])
+
+    @staticmethod
+    def _shift(c: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """Taylor coefficients about x0 (per cell, (b,)) of a polynomial with coefficients c
+        (..., K) in x: shape (b, ..., K)."""
+        K = c.shape[-1]
+        k = np.arange(K)
+        binom = np.array([[math.comb(int(q), int(p)) if q >= p else 0 for q in k] for p in k],
+                         dtype=float)
+        expo = np.clip(k[None, :] - k[:, None], 0, None)
+        B = binom[None] * np.where(k[None, :] >= k[:, None], 1.0, 0.0)[None] \
+            * x0[:, None, None] ** expo[None]  # (b, p, q)
+        return np.einsum("bpq,...q->b...p", B, c)
+
+    def _taylor2(self, c: np.ndarray, z: np.ndarray, t: np.ndarray) -> np.ndarray:
+        ct = self._shift(c, t)  # (b, Kz, Kt): shifted in t
+        kz = np.arange(c.shape[0])
+        binom = np.array([[math.comb(int(q), int(p)) if q >= p else 0 for q in kz]
+                          for p in kz], dtype=float)
+        expo = np.clip(kz[None, :] - kz[:, None], 0, None)
+        Bz = binom[None] * z[:, None, None] ** expo[None]  # (b, p, q), zero below q < p
+        return np.einsum("bpq,bqm->bpm", Bz, ct)
+
+    def cells(self, w: np.ndarray, dw: np.ndarray, r: np.ndarray, dr: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per cell: Delta at the centre, a proven bound of |Delta - Delta_c| on the cell (inf
+        where a denominator may vanish), and the relative parts due to frequency and rho."""
+        z = np.exp(1j * w * self._h)
+        dz = 2.0 * np.sin(np.minimum(0.5 * dw * self._h, 0.5 * math.pi))
+        t = r - self.rho0
+        out = []
+        for c in (self.n, self.a):
+            T = self._taylor2(c, z, t)
+            pz = dz[:, None] ** np.arange(T.shape[1])[None]
+            pr = dr[:, None] ** np.arange(T.shape[2])[None]
+            A = np.abs(T) * pz[:, :, None] * pr[:, None, :]
+            A[:, 0, 0] = 0.0
+            out.append((T[:, 0, 0], A.sum(axis=(1, 2)), A[:, 1:, :].sum(axis=(1, 2)),
+                        A[:, 0, 1:].sum(axis=1)))
+        for c in (self.n1, self.a1):
+            T = self._taylor2(c[:, None], z, np.zeros_like(t))[:, :, 0]
+            A = np.abs(T) * dz[:, None] ** np.arange(T.shape[1])[None]
+            A[:, 0] = 0.0
+            out.append((T[:, 0], A.sum(axis=1), A.sum(axis=1), np.zeros_like(w)))
+        (nc, dn, nw, nr), (ac, da, aw, ar), (n1c, dn1, n1w, _), (a1c, da1, a1w, _) = out
+        num_c, den_c = nc * a1c, ac * n1c
+        d_num = np.abs(nc) * da1 + np.abs(a1c) * dn + dn * da1
+        d_den = np.abs(ac) * dn1 + np.abs(n1c) * da + da * dn1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            Dc = num_c / den_c
+            dD = (d_num + np.abs(Dc) * d_den) / (np.abs(den_c) - d_den)
+            part_w = nw / np.abs(nc) + aw / np.abs(ac) + n1w / np.abs(n1c) + a1w / np.abs(a1c)
+            part_r = nr / np.abs(nc) + ar / np.abs(ac)
+        ok = (np.abs(ac) > da) & (np.abs(n1c) > dn1) & (np.abs(den_c) > d_den) & np.isfinite(dD)
+        dD = np.where(ok, dD * (1.0 + 1e-12) + 1e-300, np.inf)
+        return Dc, dD, part_w, part_r
+
+
+def _initial_cells(h: float, r_lo: float, r_hi: float) -> tuple[np.ndarray, ...]:
+    nyq = math.pi / h
+    edges_w = np.unique(np.concatenate([[0.0], np.geomspace(0.05, nyq, 400),
+                                        np.linspace(0.0, nyq, 401)]))
+    n_rho = 1 if r_hi == r_lo else 8
+    edges_r = np.linspace(r_lo, r_hi, n_rho + 1)
+    wc, dw = 0.5 * (edges_w[1:] + edges_w[:-1]), 0.5 * (edges_w[1:] - edges_w[:-1])
+    rc, dr = 0.5 * (edges_r[1:] + edges_r[:-1]), 0.5 * (edges_r[1:] - edges_r[:-1])
+    W, R = np.meshgrid(np.arange(wc.size), np.arange(rc.size), indexing="ij")
+    return wc[W.ravel()], dw[W.ravel()], rc[R.ravel()], dr[R.ravel()]
+
+
+def _branch_and_bound(
+    evaluate: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]],
+    cells: tuple[np.ndarray, ...], tol: float, decide_at: float | None, max_cells: int,
+    what: str, slack: float = 0.0,
+) -> tuple[float, float, float, float, bool, int]:
+    """Refine cells until every cell's upper bound is within ``tol`` of the best centre value
+    (or, with ``decide_at`` and ``slack`` > 0, within ``slack (decide_at - best)`` of it).
+
+    ``evaluate(w, dw, r, dr) -> (value, upper, split_rho)``. Returns (upper, lower, omega at
+    lower, rho at lower, refined, cells evaluated).
+    """
+    w, dw, r, dr = cells
+    best = (-math.inf, 0.0, float(r[0]))
+    settled, refined, total = -math.inf, True, 0
+    while w.size:
+        total += w.size
+        if total > max_cells:
+            raise InputError(f"{what}: accuracy = {tol:g} not reached within max_cells = "
+                             f"{max_cells} (best so far {best[0]:.6g}); expected a coarser "
+                             "accuracy or a larger budget.")
+        value, upper, split_r = evaluate(w, dw, r, dr)
+        i = int(np.argmax(value))
+        if value[i] > best[0]:
+            best = (float(value[i]), float(w[i]), float(r[i]))
+        gap = tol if decide_at is None else max(tol, slack * (decide_at - best[0]))
+        done = upper <= best[0] + gap
+        if np.any(done):
+            settled = max(settled, float(np.max(upper[done])))
+        keep = ~done
+        if not np.any(keep):
+            break
+        if decide_at is not None and best[0] >= decide_at:
+            settled = max(settled, float(np.max(upper[keep])))
+            refined = False
+            break
+        cw, cdw, cr, cdr, sr = w[keep], dw[keep], r[keep], dr[keep], split_r[keep] & (dr[keep] > 0)
+        hw, hr = 0.5 * cdw, 0.5 * cdr
+        w = np.concatenate([np.where(sr, cw, cw - hw), np.where(sr, cw, cw + hw)])
+        dw = np.concatenate([np.where(sr, cdw, hw)] * 2)
+        r = np.concatenate([np.where(sr, cr - hr, cr), np.where(sr, cr + hr, cr)])
+        dr = np.concatenate([np.where(sr, hr, cdr)] * 2)
+    return max(settled, best[0]), best[0], best[1], best[2], refined, total
+
+
+# --------------------------------------------------------------------------------------------
+# The bounds
+# --------------------------------------------------------------------------------------------
+
+
+def mismatch_symbol(
+    omega_rad_s: Any, rho: float, *, kappa: float, Kp: float, Kd: float,
+    observer_gain: float | None, sample_time_s: float,
+) -> np.ndarray:
+    r""":math:`1 - \kappa P_\rho(z)/P_1(z)` on a frequency grid (sampled, complex, shape (F,)).
+
+    Examples
+    --------
+    >>> g = mismatch_symbol([1.0, 100.0], 1.0, kappa=0.5, Kp=100, Kd=20, observer_gain=40,
+    ...                     sample_time_s=1e-3)
+    >>> np.allclose(g, 0.5)
+    True
+    """
+    w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
+    h = check_scalar("sample_time_s", sample_time_s, positive=True)
+    loop = _Loop(Kp, Kd, observer_gain, h)
+    zeros = np.zeros_like(w)
+    P, _, _, _ = loop.cells(w, zeros, np.full_like(w, float(rho)), zeros)
+    P1, _, _, _ = loop.cells(w, zeros, np.ones_like(w), zeros)
+    return 1.0 - float(kappa) * P / P1
+
+
+@dataclass(frozen=True, kw_only=True)
+class GainBound:
+    """A proven upper bound of :math:`\\sup_\\omega |P_1(e^{j\\omega h})|`, the model's mode
+    loop from :math:`w = M_n^{-1}u_l` to e, rad per rad/s^2."""
+
+    upper: float
+    """The proven bound."""
+    lower: float
+    """The largest value attained at a cell centre."""
+    omega_rad_s: float
+    """Where ``lower`` is attained."""
+    n_cells: int
+    """Cells evaluated."""
+
+
+def model_gain_bound(*, Kp: float, Kd: float, observer_gain: float | None,
+                     sample_time_s: float, accuracy: float = 1e-4,
+                     max_cells: int = 1_000_000) -> GainBound:
+    r"""Prove :math:`\sup_\omega|P_1|` of the nominal mode loop (relative ``accuracy``).
+
+    Examples
+    --------
+    >>> b = model_gain_bound(Kp=100, Kd=20, observer_gain=40, sample_time_s=1e-3)
+    >>> bool(b.lower <= b.upper <= 1.0001 * b.lower), round(b.lower * 100, 3)
+    (True, 1.0)
+    """
+    h = check_scalar("sample_time_s", sample_time_s, positive=True)
+    tol = check_scalar("accuracy", accuracy, positive=True)
+    loop = _Loop(Kp, Kd, observer_gain, h)
+    if not loop.stable(1.0):
+        raise InputError(f"the nominal sampled loop (Kp = {Kp}, Kd = {Kd}, observer gain = "
+                         f"{observer_gain}, h = {h:g} s) is not stable; expected a stable loop.")
+    scale = 1.0 / float(Kp)  # the DC gain sets the scale of the absolute tolerance
+
+    def evaluate(w, dw, r, dr):
+        P, dP, _, _ = loop.cells(w, dw, r, dr)
+        return np.abs(P), np.abs(P) + dP, np.zeros(w.size, dtype=bool)
+
+    up, lo, wb, _, _, total = _branch_and_bound(
+        evaluate, _initial_cells(h, 1.0, 1.0), tol * scale, None, max_cells, "model_gain_bound")
+    return GainBound(upper=up, lower=lo, omega_rad_s=wb, n_cells=total)
+
+
+@dataclass(frozen=True, kw_only=True)
+class MismatchSymbolBound:
+    r"""A proven upper bound of :math:`s = \sup|1 - \kappa P_\rho/P_1|` over :math:`|z| = 1`
+    and a rho range."""
+
+    upper: float
+    """The proven upper bound (to floating-point rounding)."""
+    lower: float
+    """The largest value attained at a cell centre: s lies in [lower, upper]."""
+    accuracy: float
+    """The requested ``upper - lower``."""
+    omega_rad_s: float
+    """Where ``lower`` is attained, rad/s."""
+    rho: float
+    """Where ``lower`` is attained."""
+    rho_min: float
+    """The rho range covered, lower end."""
+    rho_max: float
+    """The rho range covered, upper end."""
+    kappa: float
+    """The learning gain bounded (its largest value over frequency)."""
+    stable: bool
+    r"""The sampled loop is Schur stable for every rho of the range and :math:`P_1` has no zero
+    on the unit circle (proven by the cells)."""
+    refined: bool
+    """``upper - lower <= accuracy`` reached (False after an early stop at ``decide_at``)."""
+    n_cells: int
+    """Cells evaluated."""
+    elapsed_s: float
+    """Wall time, s."""
+
+
+def mismatch_symbol_bound(
+    *, Kp: float, Kd: float, observer_gain: float | None, sample_time_s: float,
+    rho_min: float, rho_max: float, kappa: float, accuracy: float = 1e-4,
+    decide_at: float | None = None, slack: float = 0.0, max_cells: int = 4_000_000,
+) -> MismatchSymbolBound:
+    r"""Prove an upper bound of :math:`\sup_{\omega,\rho}|1 - \kappa P_\rho(z)/P_1(z)|`.
+
+    The quotient :math:`\Delta = P_\rho/P_1 = n_\rho a_1/(a_\rho n_1)` of exact polynomials
+    in (z, rho) (:class:`_Mismatch`): per cell of (frequency, rho) each polynomial F has the
+    proven variation :math:`|F - F_c| \le d_F` of its finite Taylor expansion, so with
+    :math:`N = n_\rho a_1`, :math:`D = a_\rho n_1` (:math:`d_N \le |n_c|d_{a_1} + |a_{1c}|d_n
+    + d_nd_{a_1}`, likewise :math:`d_D`) and :math:`|D_c| > d_D`,
+
+    .. math::
+
+        |\Delta - \Delta_c| \le \frac{d_N + |\Delta_c|\,d_D}{|D_c| - d_D},
+
+    and the cell's bound is :math:`|1 - \kappa\Delta_c| + \kappa|\Delta - \Delta_c|`. Cells
+    are split (in frequency or in rho, whichever share of the bound is larger) until none
+    exceeds the best attained value by more than ``accuracy``. A cell where :math:`a_\rho` or
+    :math:`n_1` may vanish has an infinite bound: a finite result proves that
+    :math:`\Phi_\rho` has no eigenvalue on the unit circle for any rho of the range (with
+    stability at rho_min: Schur stable on the whole range) and that :math:`P_1` has no zero
+    on it. Frequencies in :math:`[-\pi/h, 0]` give the conjugate values.
+
+    Parameters
+    ----------
+    Kp, Kd, observer_gain, sample_time_s
+        As :func:`rcopt.plant_ilc.mode_loop`.
+    rho_min, rho_max : float
+        The range of rho (:func:`rcopt.plant_ilc.inertia_ratio_range`).
+    kappa : float
+        The law's largest learning gain (module docstring), > 0.
+    accuracy, decide_at, max_cells
+        As :func:`rcopt.plant_ilc.symbol_bound`.
+    slack : float
+        With ``decide_at``: a cell is settled once its bound is within
+        ``max(accuracy, slack (decide_at - lower))`` of the best value attained (a verdict
+        against ``decide_at`` needs no more); the bound is still proven, ``upper - lower`` may
+        then exceed ``accuracy`` (``refined`` is False).
+
+    Returns
+    -------
+    MismatchSymbolBound
+
+    Examples
+    --------
+    >>> b = mismatch_symbol_bound(Kp=100, Kd=20, observer_gain=40, sample_time_s=1e-3,
+    ...                           rho_min=1.0, rho_max=1.0, kappa=0.5)
+    >>> bool(0.5 <= b.upper <= 0.5 + 1e-4), b.stable
+    (True, True)
+    """
+    t0 = time.perf_counter()
+    h = check_scalar("sample_time_s", sample_time_s, positive=True)
+    tol = check_scalar("accuracy", accuracy, positive=True)
+    kap = check_scalar("kappa", kappa, positive=True)
+    r_lo = check_scalar("rho_min", rho_min, positive=True)
+    r_hi = check_scalar("rho_max", rho_max, positive=True)
+    if r_hi < r_lo:
+        raise InputError(f"rho_max = {r_hi!r} < rho_min = {r_lo!r}; expected a range.")
+    loop = _Loop(Kp, Kd, observer_gain, h)
+    stable = loop.stable(r_lo) and loop.stable(1.0)
+
+    mis = _Mismatch(loop, 0.5 * (r_lo + r_hi))
+
+    def evaluate(w, dw, r, dr):
+        D, dD, pw, pr = mis.cells(w, dw, r, dr)
+        value = np.abs(1.0 - kap * D)
+        return value, value + kap * dD, pr > pw
+
+    up, lo, wb, rb, refined, total = _branch_and_bound(
+        evaluate, _initial_cells(h, r_lo, r_hi), tol, decide_at, max_cells,
+        "mismatch_symbol_bound", slack)
+    refined = refined and up - lo <= tol
+    return MismatchSymbolBound(
+        upper=up, lower=lo, accuracy=tol, omega_rad_s=wb, rho=rb, rho_min=r_lo, rho_max=r_hi,
+        kappa=kap, stable=bool(stable and math.isfinite(up)), refined=refined, n_cells=total,
+        elapsed_s=time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------------------------------
+# A problem file and its law
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantSymbolAnalysis:
+    """The model-based law's plant condition of a problem file (:func:`plant_symbol_analysis`)."""
+
+    law: str
+    """``"gradient"`` or ``"norm-optimal"``."""
+    scope: str
+    """One of :data:`rcopt.plant_ilc.SCOPES`."""
+    analysed: bool
+    """False when the loop or the law is outside what this covers (``reason`` says why)."""
+    kappa: float
+    """The largest learning gain (module docstring); NaN when not analysed."""
+    kappa_how: str
+    """How kappa was obtained, in words."""
+    rho_range: InertiaRatioRange | None
+    """The proven rho range."""
+    bound: MismatchSymbolBound | None
+    """The proven bound of s."""
+    margin: float
+    """Certified only if ``bound.upper < 1 - margin``."""
+    accuracy: float
+    """Requested accuracy of the bound (below the margin)."""
+    holds: bool
+    """s < 1 - margin, proven (long-horizon, frozen configuration)."""
+    reason: str
+    """The numbers behind the verdict."""
+    elapsed_s: float
+    """Wall time, s."""
+
+
+def _gains(spec: ProblemSpec) -> tuple[dict[str, Any] | None, str]:
+    c, o = spec.controller, spec.observer
+    if spec.n_joints != 2:
+        return None, f"the arm has {spec.n_joints} joints; the rho range is for two-link arms"
+    if o.enabled and o.form != "A":
+        return None, ("observer B's gain Y M_n^-1(q) does not commute with M_p^-1 M_n, so the "
+                      "loop does not decouple into modes; the analysis covers observer A and "
+                      "no observer")
+    vectors = {"[controller].Kp": c.Kp, "[controller].Kd": c.Kd}
+    if o.enabled:
+        vectors["[observer].gain"] = o.gain
+    for key, v in vectors.items():
+        if len(set(v)) != 1:
+            return None, (f"{key} = {list(v)} differs between joints; the loop decouples into "
+                          "the modes of M_p^-1 M_n only with the same gains on every joint")
+    return {"Kp": float(c.Kp[0]), "Kd": float(c.Kd[0]),
+            "observer_gain": float(o.gain[0]) if o.enabled else None}, ""
+
+
+def _model_and_plants(spec: ProblemSpec, scope: str) -> tuple[tuple[np.ndarray, np.ndarray],
+                                                               list[tuple[np.ndarray, np.ndarray]]]:
+    r = spec.robot
+    model = inertia_matrices(r.masses, r.lengths, r.com or r.lengths, r.inertias)
+    if scope == "nominal model":
+        return model, [model]
+    if scope == "plant of the file":
+        t = spec.plant.resolved(r)
+        return model, [inertia_matrices(t["masses"], t["lengths"], t["com"], t["inertias"])]
+    return model, uncertainty_vertices(spec)
+
+
+def _uniform(name: str, v: Any) -> float | None:
+    a = np.atleast_1d(np.asarray(v, dtype=float)).ravel()
+    return float(a[0]) if a.size and np.all(a == a[0]) else None
+
+
+def plant_symbol_analysis(
+    spec: ProblemSpec,
+    law: str,
+    *,
+    step_size: float | None = None,
+    q_e: Any = 1.0,
+    r: Any = None,
+    s: Any = 0.0,
+    relaxation: Any = 1.0,
+    scope: str = "plant of the file",
+    margin: float = 1e-3,
+    accuracy: float = 1e-4,
+    slack: float = 0.1,
+) -> PlantSymbolAnalysis:
+    r"""Prove the long-horizon plant condition :math:`s < 1 - \text{margin}` of a model-based law.
+
+    Parameters
+    ----------
+    spec : ProblemSpec
+        The problem (its controller, observer, model, plant and sample time).
+    law : {"gradient", "norm-optimal"}
+        The law analysed.
+    step_size : float, optional
+        beta of the gradient law's fixed step, (N m)^2/rad^2 (needed for ``"gradient"``).
+    q_e, r, s : array_like, shape (n,)
+        The norm-optimal weights (uniform over the joints, S = 0).
+    relaxation : float or sequence of float
+        The norm-optimal step fractions; kappa is their largest.
+    scope : str
+        One of :data:`rcopt.plant_ilc.SCOPES`.
+    margin, accuracy : float
+        As :func:`rcopt.plant_ilc.plant_ilc_analysis` (margin > accuracy).
+    slack : float
+        As :func:`mismatch_symbol_bound`: the bound is refined to within
+        ``max(accuracy, slack (1 - margin - attained))`` of the attained value.
+
+    Returns
+    -------
+    PlantSymbolAnalysis
+    """
+    t0 = time.perf_counter()
+    check_choice("law", law, ("gradient", "norm-optimal"))
+    check_choice("scope", scope, SCOPES)
+    acc = check_scalar("accuracy", accuracy, positive=True)
+    marg = check_scalar("margin", margin, positive=True)
+    if not marg > acc:
+        raise InputError(f"margin = {marg!r} is not larger than accuracy = {acc!r}; expected a "
+                         "margin above the accuracy of the bound.")
+    h = spec.simulation.sample_time_s
+    base = {"law": law, "scope": scope, "margin": marg, "accuracy": acc}
+
+    def not_analysed(why: str) -> PlantSymbolAnalysis:
+        return PlantSymbolAnalysis(**base, analysed=False, kappa=math.nan, kappa_how="",
+                                   rho_range=None, bound=None, holds=False, reason=why,
+                                   elapsed_s=time.perf_counter() - t0)
+
+    gains, why = _gains(spec)
+    if gains is None:
+        return not_analysed(why)
+    model, plants = _model_and_plants(spec, scope)
+    rr = inertia_ratio_range(model, plants)
+    # lambda_min(M_n(c)) is concave in c = cos(theta2) (M_n affine in c): its minimum over
+    # the configurations is at c = -1 or c = 1
+    lam_min = min(float(eigh(model[0] + c * model[1], eigvals_only=True)[0]) for c in (-1, 1))
+    if law == "gradient":
+        if step_size is None:
+            raise InputError("plant_symbol_analysis(law='gradient') needs step_size (beta).")
+        beta = check_scalar("step_size", step_size, positive=True)
+        gb = model_gain_bound(**gains, sample_time_s=h, accuracy=acc)
+        kappa = beta * gb.upper**2 / lam_min**2
+        how = (f"kappa = beta sup|P_1|^2 / lambda_min(M_n)^2 = {beta:.6g} x {gb.upper:.6g}^2 / "
+               f"{lam_min:.6g}^2 (sup|P_1| proven, attained {gb.lower:.6g} at "
+               f"{gb.omega_rad_s:.4g} rad/s; lambda_min over every configuration)")
+    else:
+        qv, rv = _uniform("q_e", q_e), _uniform("r", r)
+        if qv is None or rv is None:
+            return not_analysed(f"weights q_e = {np.ravel(q_e).tolist()}, r = "
+                                f"{np.ravel(r).tolist()} differ between joints; the symbol is "
+                                "derived for weights that are the same on every joint")
+        if np.any(np.asarray(s, dtype=float) > 0):
+            return not_analysed("with S > 0 the law converges to a balance of error and input; "
+                                "the error-norm condition is not its property")
+        if not rv > 0:
+            return not_analysed(f"r = {rv!r}: the W-norm of the analysis needs R > 0")
+        gs = np.atleast_1d(np.asarray(getattr(relaxation, "fractions", relaxation),
+                                      dtype=float)).ravel()
+        if gs.size == 0 or not np.all((gs > 0) & (gs <= 1)):
+            raise InputError(f"relaxation = {relaxation!r}; expected step fractions in (0, 1].")
+        kappa = float(gs.max())
+        how = (f"kappa = the largest step fraction g = {kappa:g} (covers every g of "
+               f"{sorted(set(gs.tolist()))}; weight ratio r/q = {rv / qv:.3g}, which only "
+               "lowers the gain at high frequency)")
+    bound = mismatch_symbol_bound(**gains, sample_time_s=h, rho_min=rr.rho_min,
+                                  rho_max=rr.rho_max, kappa=kappa, accuracy=acc,
+                                  decide_at=1.0 - marg, slack=slack)
+    holds = bool(bound.stable and bound.upper < 1.0 - marg)
+    where = (f"s = sup |1 - kappa P_rho/P_1| <= {bound.upper:.6f} (attained {bound.lower:.6f} "
+             f"at {bound.omega_rad_s:.4g} rad/s, rho = {bound.rho:.4f}) over rho in "
+             f"[{rr.rho_min:.4f}, {rr.rho_max:.4f}] ({scope}, RK4 at h = {h:g} s); {how}")
+    if not bound.stable:
+        reason = f"the sampled loop is not stable for every rho, or P_1 vanishes; {where}"
+    elif holds:
+        reason = (f"{where} < 1 - margin = {1.0 - marg:g}: monotone in the W-norm for the "
+                  "long-horizon operator at every frozen configuration; the finite trial is "
+                  "not covered")
+    else:
+        reason = f"{where} >= 1 - margin = {1.0 - marg:g}"
+        if bound.lower > 1.0:
+            reason += (f": with the gain kappa the error near {bound.omega_rad_s:.3g} rad/s "
+                       "grows on the plant")
+    return PlantSymbolAnalysis(**base, analysed=True, kappa=kappa, kappa_how=how, rho_range=rr,
+                               bound=bound, holds=holds, reason=reason,
+                               elapsed_s=time.perf_counter() - t0)
+
+
+def plant_symbol_condition(spec: ProblemSpec, law: str, **options: Any) -> LawConvergence:
+    """:func:`plant_symbol_analysis` as a :class:`~rcopt.learning.LawConvergence` (status
+    :data:`STATUS`, value the proven bound of s, limit ``1 - margin``), for ``rcopt verify``.
+
+    ``options`` are :func:`plant_symbol_analysis`'s keywords.
+    """
+    a = plant_symbol_analysis(spec, law, **options)
+    cond = "sup |1 - kappa P_rho/P_1| < 1 - margin (frozen, long horizon)"
+    scope = a.scope
+    if not a.analysed or a.bound is None:
+        return _result(law, cond, math.nan, 1.0 - a.margin, scope, "not analysed", a.reason,
+                       details=a)
+    return _result(law, cond, a.bound.upper, 1.0 - a.margin, scope, STATUS,
+                   f"{a.reason}; {a.elapsed_s:.3g} s", holds=a.holds, details=a)
