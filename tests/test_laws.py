@@ -366,7 +366,7 @@ def test_law_conditions_say_what_is_and_is_not_checked(painting, name):
         model = cond.conditions[0]
         assert model.holds and "step fractions g = 1, 0.05" in model.reason
         assert any("step fractions g = 1, 0.05, per g and joint" in ln for ln in lines)
-        assert cond.conditions[-1].condition.startswith("sup |1 - kappa P_rho/P_1| < 1")
+        assert cond.conditions[-1].condition.startswith("sup sigma < 1 - margin")
     # the estimate is a lower bound of ||G||_2, close to the dense value at this horizon
     law = learning_law(dataclasses.replace(short, spec=spec), name, backend="vm")
     tm = law.trial_map if name == "gradient" else law.solver.trial_map

@@ -353,3 +353,170 @@ def test_matrix_free_plant_condition_equals_the_dense_norm_and_is_only_estimated
     assert res.value == pytest.approx(exact, rel=1e-6)
     assert res.holds == dense.holds == (mismatch == "mild"), (res.summary(), dense.summary())
     assert "lower bound" in res.reason
+
+
+# -- the plant condition of the model-based laws: the relative learning symbol ----------------
+# (rcopt.learning.plant_symbol; the loop is painting's: Kp 100, Kd 20, observer A 40 1/s, 1 ms)
+
+LOOP = {"Kp": 100.0, "Kd": 20.0, "observer_gain": 40.0, "sample_time_s": 1e-3}
+
+
+def _mode_response(rho, w):
+    """P_rho(z) from the PD analysis' resolvent (rcopt.plant_ilc.mode_symbol, output e): an
+    independent evaluation of the loop the polynomials of plant_symbol describe."""
+    from rcopt.plant_ilc import mode_loop, mode_symbol
+
+    m = mode_loop(rho, kp=1.0, kd=0.0, **LOOP)
+    return 1.0 - mode_symbol(m, w, delta=0)
+
+
+def test_mismatch_polynomials_agree_with_the_resolvent():
+    from rcopt.learning.plant_symbol import _Loop, _Mismatch
+
+    w = np.concatenate([[0.0, 1e-3], np.geomspace(0.05, np.pi / 1e-3, 40)])
+    mis = _Mismatch(_Loop(LOOP["Kp"], LOOP["Kd"], LOOP["observer_gain"], 1e-3), 0.9)
+    zero = np.zeros_like(w)
+    for rho in (0.75, 0.9, 1.0, 1.3):
+        D, dD, _, _, (n1, _, a1, _) = mis.cells(w, zero, np.full_like(w, rho), zero)
+        ref = _mode_response(rho, w) / _mode_response(1.0, w)
+        # 2.3e-7 near the Nyquist frequency, where P has a zero close to z = -1, and 3e-10
+        # near z = 1, where det(zI - Phi) is small: digits lost to cancellation (the bound
+        # adds ROUNDING for them)
+        np.testing.assert_allclose(D, ref, rtol=1e-6)
+        np.testing.assert_allclose(D[w < 2000], ref[w < 2000], rtol=1e-9)
+        np.testing.assert_allclose(n1 / a1, np.abs(_mode_response(1.0, w)), rtol=1e-6)
+        assert np.all(dD < 1e-12)  # a point cell has no variation
+
+
+def test_relative_symbol_is_zero_on_the_model_and_matches_its_closed_form():
+    from rcopt.learning.plant_symbol import relative_symbol
+
+    w = np.geomspace(0.1, np.pi / 1e-3, 50)
+    for scale, floor in ((1e5 / 2.4**2, None), (0.5, 1e-11)):
+        s = relative_symbol(w, 1.0, kappa_scale=scale, kappa_floor=floor, **LOOP)
+        np.testing.assert_allclose(s, 0.0, atol=1e-9)
+    # closed form: sigma = 1 - (2 Re D - k |D|^2) / (2 - k) from the resolvent's D
+    k_w = 0.5 * np.abs(_mode_response(1.0, w)) ** 2 / (np.abs(_mode_response(1.0, w)) ** 2 + 1e-11)
+    D = _mode_response(1.3, w) / _mode_response(1.0, w)
+    expected = 1.0 - (2 * D.real - k_w * np.abs(D) ** 2) / (2 - k_w)
+    got = relative_symbol(w, 1.3, kappa_scale=0.5, kappa_floor=1e-11, **LOOP)
+    np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-12)  # 2e-7 at Nyquist
+
+
+@pytest.mark.parametrize("rho_range, floor", [((0.9, 1.0), 1e-11), ((0.7, 0.8), None)])
+def test_relative_symbol_bound_contains_every_sampled_value(rho_range, floor):
+    from rcopt.learning.plant_symbol import relative_symbol, relative_symbol_bound
+
+    scale = 1.0 if floor is not None else 1e5 / 2.4**2
+    b = relative_symbol_bound(**LOOP, rho_min=rho_range[0], rho_max=rho_range[1],
+                              kappa_scale=scale, kappa_floor=floor, accuracy=1e-4)
+    assert b.stable and b.refined and b.lower <= b.upper <= b.lower + 1e-4
+    rng = np.random.default_rng(3)
+    w = np.concatenate([np.linspace(0.0, np.pi / 1e-3, 1001), rng.uniform(0, np.pi / 1e-3, 500),
+                        np.geomspace(0.01, 100.0, 200), [b.omega_rad_s]])
+    worst = -np.inf
+    for rho in np.concatenate([rng.uniform(*rho_range, 6), rho_range, [b.rho]]):
+        v = relative_symbol(w, float(rho), kappa_scale=scale, kappa_floor=floor, **LOOP)
+        worst = max(worst, float(np.max(v)))
+    assert worst <= b.upper + 1e-12
+    assert worst >= b.lower - 1e-9  # the attained value is a value of the symbol
+
+
+def _frozen_joint_symbol(law, Mn, Mp, kappa_scale, w, gfrac=1.0, eps=None):
+    """The 2 x 2 long-horizon symbol L(z) of the law on the frozen joint-space loop (from the
+    per-mode responses, the modes of M_p^-1 M_n) and its W-norm weight, per frequency."""
+    from scipy.linalg import eigh, sqrtm
+
+    rho, T = eigh(Mn, Mp)  # M_n v = rho M_p v
+    T = T / np.sqrt(np.einsum("ij,ik,kj->j", T, Mn, T))  # T^T M_n T = I
+    P1 = _mode_response(1.0, w)
+    Pr = np.array([_mode_response(r, w) for r in rho])
+    out = []
+    for k in range(w.size):
+        X = T @ np.diag(Pr[:, k]) @ np.linalg.inv(T)
+        if law == "gradient":  # L = I - beta conj(P1) T D T^-1 M^-2
+            A = np.linalg.matrix_power(np.linalg.inv(Mn), 2)
+            L = np.eye(2) - kappa_scale * np.conj(P1[k]) * X @ A
+        else:  # L = I - g conj(P1) T D T^-1 (|P1|^2 + eps M^2)^-1
+            A = np.linalg.inv(abs(P1[k]) ** 2 * np.eye(2) + eps * Mn @ Mn)
+            L = np.eye(2) - gfrac * np.conj(P1[k]) * X @ A
+        Wh = np.real(sqrtm(Mn @ A))
+        out.append((Wh @ L @ np.linalg.inv(Wh), L, A))
+    return rho, P1, out
+
+
+@pytest.mark.parametrize("law, plant_scale, certified", [
+    ("gradient", (1.0, 1.1, 0.95, 1.0), True), ("norm-optimal", (1.0, 1.2, 0.9, 1.1), True),
+    ("norm-optimal", (0.4, 0.4, 0.4, 0.4), False)])
+def test_the_joint_space_symbol_obeys_the_mode_bound(law, plant_scale, certified):
+    """The derivation (module docstring of plant_symbol): where the relative symbol's bound is
+    below 1 the coupled 2 x 2 symbol is a contraction in the W-norm at every frequency, with
+    at least the stated share of the model's contraction; where it is above 1 the symbol has
+    an eigenvalue above 1, the growth per trial the bound reports."""
+    from rcopt.learning.plant_symbol import relative_symbol_bound
+    from rcopt.plant_ilc import inertia_matrices, inertia_ratio_range
+
+    model = inertia_matrices([5.0, 3.0], [1.0, 1.0], [0.5, 0.5], [2.0, 5.0])
+    m1, m2, i1, i2 = plant_scale
+    plant = inertia_matrices([5.0 * m1, 3.0 * m2], [1.0, 1.0], [0.5, 0.5], [2.0 * i1, 5.0 * i2])
+    rr = inertia_ratio_range(model, [plant])
+    c = 1.0  # cos(theta2) = 1: lambda_min(M_n) is smallest there for this arm
+    Mn, Mp = model[0] + c * model[1], plant[0] + c * plant[1]
+    lam = np.linalg.eigvalsh(Mn)
+    w = np.concatenate([np.geomspace(0.05, np.pi / 1e-3, 300), [271.0]])
+    if law == "gradient":
+        beta = 1.5 * lam[0] ** 2 / 0.01**2  # kappa = 1.5 at the DC gain 1/Kp
+        kw = dict(kappa_scale=beta / lam[0] ** 2, kappa_floor=None)
+        rho, P1, sym = _frozen_joint_symbol(law, Mn, Mp, beta, w)
+    else:
+        eps = 1e-12
+        kw = dict(kappa_scale=1.0, kappa_floor=eps * lam[0] ** 2)
+        rho, P1, sym = _frozen_joint_symbol(law, Mn, Mp, None, w, eps=eps)
+    b = relative_symbol_bound(**LOOP, rho_min=rr.rho_min, rho_max=rr.rho_max, accuracy=1e-3,
+                              **kw)
+    assert b.stable
+    k_w = kw["kappa_scale"] * np.abs(P1) ** 2
+    if kw["kappa_floor"] is not None:
+        k_w = kw["kappa_scale"] * np.abs(P1) ** 2 / (np.abs(P1) ** 2 + kw["kappa_floor"])
+    if certified:
+        assert b.upper < 1.0 - 1e-3
+        for k, (Lw, _, A) in enumerate(sym):
+            a = np.linalg.eigvalsh(Mn @ A if law != "gradient" else A)
+            a_ratio = (np.linalg.eigvals(A).real.min() / np.linalg.eigvals(A).real.max())
+            limit = 1.0 - (1.0 - b.upper) * k_w[k] * (2.0 - k_w[k]) * a_ratio
+            assert np.linalg.norm(Lw, 2) ** 2 <= limit + 1e-12, (w[k], a)
+    else:
+        assert b.lower > 1.0 and b.growth_per_trial is not None
+        radius = max(np.max(np.abs(np.linalg.eigvals(L))) for _, L, _ in sym)
+        assert radius > 1.0
+        assert radius == pytest.approx(b.growth_per_trial, rel=2e-3)
+
+
+def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
+    """The file's plant with the norm-optimal schedule is certified (long-horizon symbol), a
+    plant 0.4 x the model with the full step throughout is refused with the growth per trial
+    that a simulation of the frozen lifted loop shows (about 1.3, measured in
+    docs/learning.md)."""
+    import dataclasses
+
+    from rcopt.learning.plant_symbol import STATUS, plant_symbol_condition
+    from rcopt.problem import load_problem, problems_dir
+
+    spec = load_problem(problems_dir() / "painting.toml")
+    opts = {"q_e": [1.0, 1.0], "r": [1e-12, 1e-12], "s": [0.0, 0.0]}
+    ok = plant_symbol_condition(spec, "norm-optimal", relaxation=[1.0, 0.05], **opts)
+    assert ok.status == STATUS and ok.holds and ok.scope == "plant of the file"
+    assert ok.value < ok.limit == 1.0 - 1e-3
+    assert "the finite trial is not covered" in ok.reason
+    r = spec.robot
+    light = dataclasses.replace(spec, plant=dataclasses.replace(
+        spec.plant, masses=tuple(0.4 * m for m in r.masses),
+        inertias=tuple(0.4 * i for i in r.inertias)))
+    bad = plant_symbol_condition(light, "norm-optimal", relaxation=[1.0], **opts)
+    assert bad.status == STATUS and not bad.holds
+    growth = bad.details.bound.growth_per_trial
+    assert 1.2 < growth < 1.35 and "grows by" in bad.reason
+    # weights that differ between joints are outside the derivation: not analysed
+    odd = plant_symbol_condition(spec, "norm-optimal", relaxation=[1.0], q_e=[1.0, 2.0],
+                                 r=[1e-12, 1e-12], s=[0.0, 0.0])
+    assert odd.status == "not analysed" and "differ between joints" in odd.reason

@@ -5,7 +5,7 @@ The gradient law (:mod:`rcopt.learning.gradient`, fixed step) and the norm-optim
 **plant's**. This module proves, for the plant of the file (or every plant of
 ``[uncertainty]``), the frozen-configuration, long-horizon version of their monotone
 convergence, with the frozen mode loops :mod:`rcopt.plant_ilc` builds for the PD law (the same
-RK4-sampled loop, observer A included).
+RK4-sampled loop, observer A included). docs/learning.md has the derivation in words.
 
 **The frozen loop in joint space.** At a frozen configuration the learning torque u_l reaches
 the error through :math:`w = M_n^{-1}u_l` and, per eigenvector of :math:`M_p^{-1}M_n`
@@ -45,34 +45,52 @@ commute unless M_n is a multiple of I or :math:`\rho` is the same for both modes
 and :math:`F + F^* - a_+F^*F = \sum_j (2\,\mathrm{Re} f_j - a_+|f_j|^2)\,P_j`: L is
 non-expansive in the W-norm at that frequency if :math:`|1 - a_+f_j| \le 1` for both modes.
 Write :math:`a_+f_j = \kappa_\omega\Delta_j` with the mismatch :math:`\Delta_j =
-P_{\rho_j}/P_1` and the model's own learning gain :math:`\kappa_\omega = \beta|P_1|^2/
-\lambda_{\min}(M_n)^2` (gradient) or :math:`g|P_1|^2/(|P_1|^2 + \varepsilon\lambda_{\min}^2)`
-(norm-optimal), both in :math:`(0, \kappa]`, :math:`\kappa = \beta\sup|P_1|^2/\lambda_{\min}^2`
-or :math:`g_{\max}`. Since :math:`|1 - a\Delta|^2 = 1 - a(2\mathrm{Re}\Delta - a|\Delta|^2)`
-is decreasing in the condition on a, one number decides every frequency and every gain below
-:math:`\kappa`:
+P_{\rho_j}/P_1` and the model's own learning gain at that frequency,
+:math:`\kappa_\omega = \beta|P_1|^2/\lambda_{\min}(M_n)^2` (gradient) or
+:math:`g|P_1|^2/(|P_1|^2 + \varepsilon\lambda_{\min}(M_n)^2)` (norm-optimal): on the model
+(:math:`\Delta = 1`) the worst direction contracts by :math:`|1 - \kappa_\omega|`. Per mode,
+:math:`1 - |1 - \kappa_\omega\Delta|^2 = \kappa_\omega(2\mathrm{Re}\Delta -
+\kappa_\omega|\Delta|^2)`, so the number
 
 .. math::
 
-    s = \sup_{|z|=1,\ \rho\in[\rho_-,\rho_+]} |1 - \kappa\,P_\rho(z)/P_1(z)| \le 1 ,
+    \sigma_\rho(\omega) = 1 - \frac{1 - |1 - \kappa_\omega\Delta_\rho|^2}
+    {1 - |1 - \kappa_\omega|^2}
+    = 1 - \frac{2\,\mathrm{Re}\,\Delta_\rho - \kappa_\omega|\Delta_\rho|^2}{2 - \kappa_\omega}
 
-and with :math:`s < 1` the W-norm of the error at frequency :math:`\omega` contracts per trial
-by at least :math:`\sqrt{1 - (\kappa_\omega/\kappa)(1 - s^2)\,a_-/a_+}`: the plant keeps a
-fixed fraction of the model's own per-frequency learning. :func:`mismatch_symbol_bound`
-proves an upper bound of s by the cells of :func:`rcopt.plant_ilc.symbol_bound` (the RK4
-matrices as exact polynomials in :math:`\rho`, a resolvent bound per cell), applied to
-:math:`P_\rho` and to :math:`P_1`; :func:`model_gain_bound` proves :math:`\sup|P_1|` for the
-gradient law's :math:`\kappa`. :math:`\lambda_{\min}(M_n(\theta_2))` is concave in
-:math:`\cos\theta_2` (M_n is affine in it), so its minimum over the configurations is at an
-end of the range.
+is the share of the model's per-frequency contraction that the plant loses (0 on the model,
+< 1 iff the mode is non-expansive, > 1 where it grows), and with
+:math:`\bar\sigma = \sup_{\omega,\rho}\sigma_\rho(\omega) < 1`,
+:math:`A - L^*AL \succeq (1 - \bar\sigma)\,\kappa_\omega(2 - \kappa_\omega)\,(a_-/a_+)\,A`:
 
-**Why a normalised symbol, and the "<= 1" of the nominal condition.** The error map itself has
+.. math::
+
+    \lVert L(z)\rVert_W^2 \le 1 - (1 - \bar\sigma)\,\kappa_\omega(2 - \kappa_\omega)\,
+    \frac{a_-}{a_+} ,
+
+the plant keeps at least the fraction :math:`1 - \bar\sigma` of the model's own learning at
+every frequency. :func:`relative_symbol_bound` proves an upper bound of :math:`\bar\sigma`
+over frequency and the plant's rho range by the branch and bound of
+:func:`rcopt.plant_ilc.symbol_bound` (its cells and its RK4 polynomials in rho), on the
+exact polynomials :math:`P_\rho = n_\rho/a_\rho` in (z, rho) (:class:`_Mismatch`), with the
+model's own gain :math:`\kappa_\omega < 2` proven on every cell. :math:`\sigma` is monotone
+in :math:`\kappa_\omega` at each (omega, rho) (its derivative has the sign of
+:math:`|\Delta|^2 - \mathrm{Re}\Delta`), so the gain's range over the configurations
+(:math:`\lambda_{\min}(M_n(\theta_2))`: its minimum at :math:`\cos\theta_2 = \pm 1`, it is
+concave; its maximum bounded by a grid and Weyl's inequality) and over the step fractions of
+a relaxation schedule is covered by its two ends: two bounds, the larger decides.
+
+**Why a relative symbol, and the "<= 1" of the nominal condition.** The error map itself has
 :math:`\sup_\omega\lVert L(z)\rVert = 1` already on the model: where :math:`|P_1| \to 0` (high
 frequency) the law learns nothing and :math:`|1 - \kappa_\omega| \to 1`; a bound such as
-0.99997 on that norm would not be a certificate (the margin rule of :mod:`rcopt.plant_ilc`).
-The number s has a real margin on the model (:math:`|1 - \kappa|`, 0 for the full step) and
-is what the verdict compares against ``1 - margin``. The unreachable first sample e(t_0) of the
-finite trial is a boundary effect of the horizon, outside the long-horizon symbol.
+0.99997 of that norm would not be a certificate (the margin rule of :mod:`rcopt.plant_ilc`),
+and a margin below 1 can never be met. :math:`\bar\sigma` is 0 on the model and is what the
+verdict compares with ``1 - margin``: certified means the plant keeps at least ``margin`` of
+the model's contraction at every frequency, so the error never grows in the W-norm and every
+frequency the model learns is learnt on the plant (at the model's own, possibly tiny, rate
+where :math:`|P_1|` is small: the verdict does not claim a uniform contraction, which the model
+does not have either). The unreachable first sample e(t_0) of the finite trial is a boundary
+effect of the horizon, outside the long-horizon symbol.
 
 **What is covered.** The frozen configuration (M_n, M_p held, as the PD law's analysis) over
 every configuration, the bi-infinite (long-horizon) operator, the linearisation the law steps
@@ -115,18 +133,24 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "STATUS",
+    "ROUNDING",
     "GainBound",
-    "MismatchSymbolBound",
+    "RelativeSymbolBound",
     "PlantSymbolAnalysis",
-    "mismatch_symbol",
+    "relative_symbol",
     "model_gain_bound",
-    "mismatch_symbol_bound",
+    "relative_symbol_bound",
     "plant_symbol_analysis",
     "plant_symbol_condition",
 ]
 
 #: The status of a condition proven by the long-horizon symbol (it is not the finite trial's).
 STATUS = "proven (long-horizon symbol)"
+
+#: Added to every cell's bound of sigma for the rounding of the polynomial evaluation: against
+#: the resolvent of :func:`rcopt.plant_ilc.mode_symbol`, Delta agrees to 2.3e-7 relative near
+#: the Nyquist frequency (P has a zero close to z = -1) and 3e-10 near z = 1 (tests).
+ROUNDING = 1e-6
 
 
 # --------------------------------------------------------------------------------------------
@@ -302,7 +326,8 @@ class _Mismatch:
             part_r = nr / np.abs(nc) + ar / np.abs(ac)
         ok = (np.abs(ac) > da) & (np.abs(n1c) > dn1) & (np.abs(den_c) > d_den) & np.isfinite(dD)
         dD = np.where(ok, dD * (1.0 + 1e-12) + 1e-300, np.inf)
-        return Dc, dD, part_w, part_r
+        p1 = (np.abs(n1c), dn1, np.abs(a1c), da1)  # |P_1| = |n_1|/|a_1| with their bounds
+        return Dc, dD, part_w, part_r, p1
 
 
 def _initial_cells(h: float, r_lo: float, r_hi: float) -> tuple[np.ndarray, ...]:
@@ -366,17 +391,32 @@ def _branch_and_bound(
 # --------------------------------------------------------------------------------------------
 
 
-def mismatch_symbol(
-    omega_rad_s: Any, rho: float, *, kappa: float, Kp: float, Kd: float,
-    observer_gain: float | None, sample_time_s: float,
+def _gain(p: np.ndarray, scale: float, floor: float | None) -> np.ndarray:
+    """The model's learning gain kappa_omega from p = |P_1|^2 (module docstring)."""
+    return scale * p if floor is None else scale * p / (p + floor)
+
+
+def relative_symbol(
+    omega_rad_s: Any, rho: float, *, kappa_scale: float, kappa_floor: float | None,
+    Kp: float, Kd: float, observer_gain: float | None, sample_time_s: float,
 ) -> np.ndarray:
-    r""":math:`1 - \kappa P_\rho(z)/P_1(z)` on a frequency grid (sampled, complex, shape (F,)).
+    r"""The share of the model's per-frequency contraction the plant loses (sampled), shape (F,):
+
+    .. math::
+
+        \sigma_\rho(\omega) = 1 - \frac{1 - |1 - \kappa_\omega\Delta_\rho|^2}
+        {1 - |1 - \kappa_\omega|^2}
+        = 1 - \frac{2\,\mathrm{Re}\,\Delta_\rho - \kappa_\omega|\Delta_\rho|^2}
+        {2 - \kappa_\omega},
+
+    :math:`\Delta_\rho = P_\rho/P_1`, :math:`\kappa_\omega` = ``kappa_scale p`` or
+    ``kappa_scale p / (p + kappa_floor)``, :math:`p = |P_1|^2` (module docstring).
 
     Examples
     --------
-    >>> g = mismatch_symbol([1.0, 100.0], 1.0, kappa=0.5, Kp=100, Kd=20, observer_gain=40,
-    ...                     sample_time_s=1e-3)
-    >>> np.allclose(g, 0.5)
+    >>> s = relative_symbol([1.0, 100.0, 3000.0], 1.0, kappa_scale=0.5, kappa_floor=1e-12,
+    ...                     Kp=100, Kd=20, observer_gain=40, sample_time_s=1e-3)
+    >>> np.allclose(s, 0.0)
     True
     """
     w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
@@ -385,7 +425,9 @@ def mismatch_symbol(
     zeros = np.zeros_like(w)
     P, _, _, _ = loop.cells(w, zeros, np.full_like(w, float(rho)), zeros)
     P1, _, _, _ = loop.cells(w, zeros, np.ones_like(w), zeros)
-    return 1.0 - float(kappa) * P / P1
+    D = P / P1
+    k = _gain(np.abs(P1) ** 2, float(kappa_scale), kappa_floor)
+    return 1.0 - (2.0 * D.real - k * np.abs(D) ** 2) / (2.0 - k)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -432,14 +474,14 @@ def model_gain_bound(*, Kp: float, Kd: float, observer_gain: float | None,
 
 
 @dataclass(frozen=True, kw_only=True)
-class MismatchSymbolBound:
-    r"""A proven upper bound of :math:`s = \sup|1 - \kappa P_\rho/P_1|` over :math:`|z| = 1`
-    and a rho range."""
+class RelativeSymbolBound:
+    r"""A proven upper bound of :math:`\sup\sigma_\rho(\omega)` (:func:`relative_symbol`) over
+    :math:`|z| = 1` and a rho range."""
 
     upper: float
     """The proven upper bound (to floating-point rounding)."""
     lower: float
-    """The largest value attained at a cell centre: s lies in [lower, upper]."""
+    """The largest value attained at a cell centre: the supremum lies in [lower, upper]."""
     accuracy: float
     """The requested ``upper - lower``."""
     omega_rad_s: float
@@ -450,25 +492,30 @@ class MismatchSymbolBound:
     """The rho range covered, lower end."""
     rho_max: float
     """The rho range covered, upper end."""
-    kappa: float
-    """The learning gain bounded (its largest value over frequency)."""
+    gain_at_worst: float
+    r"""The model's learning gain :math:`\kappa_\omega` where ``lower`` is attained."""
+    growth_per_trial: float | None
+    r"""Where ``lower`` > 1: :math:`|1 - \kappa_\omega\Delta_\rho|` there, the growth per
+    trial of that mode's error at that frequency (long horizon); None otherwise."""
     stable: bool
-    r"""The sampled loop is Schur stable for every rho of the range and :math:`P_1` has no zero
-    on the unit circle (proven by the cells)."""
+    r""":math:`\Phi_\rho` Schur stable for every rho of the range, :math:`P_1` without a zero on
+    the unit circle and :math:`\kappa_\omega < 2` everywhere (proven by the cells)."""
     refined: bool
-    """``upper - lower <= accuracy`` reached (False after an early stop at ``decide_at``)."""
+    """``upper - lower <= accuracy`` reached."""
     n_cells: int
     """Cells evaluated."""
     elapsed_s: float
     """Wall time, s."""
 
 
-def mismatch_symbol_bound(
+def relative_symbol_bound(
     *, Kp: float, Kd: float, observer_gain: float | None, sample_time_s: float,
-    rho_min: float, rho_max: float, kappa: float, accuracy: float = 1e-4,
-    decide_at: float | None = None, slack: float = 0.0, max_cells: int = 4_000_000,
-) -> MismatchSymbolBound:
-    r"""Prove an upper bound of :math:`\sup_{\omega,\rho}|1 - \kappa P_\rho(z)/P_1(z)|`.
+    rho_min: float, rho_max: float, kappa_scale: float, kappa_floor: float | None = None,
+    accuracy: float = 1e-4, decide_at: float | None = None, slack: float = 0.0,
+    max_cells: int = 4_000_000,
+) -> RelativeSymbolBound:
+    r"""Prove an upper bound of :math:`\sup_{\omega,\rho}\sigma_\rho(\omega)`
+    (:func:`relative_symbol`).
 
     The quotient :math:`\Delta = P_\rho/P_1 = n_\rho a_1/(a_\rho n_1)` of exact polynomials
     in (z, rho) (:class:`_Mismatch`): per cell of (frequency, rho) each polynomial F has the
@@ -478,15 +525,21 @@ def mismatch_symbol_bound(
 
     .. math::
 
-        |\Delta - \Delta_c| \le \frac{d_N + |\Delta_c|\,d_D}{|D_c| - d_D},
+        |\Delta - \Delta_c| \le d_\Delta = \frac{d_N + |\Delta_c|\,d_D}{|D_c| - d_D},
 
-    and the cell's bound is :math:`|1 - \kappa\Delta_c| + \kappa|\Delta - \Delta_c|`. Cells
-    are split (in frequency or in rho, whichever share of the bound is larger) until none
-    exceeds the best attained value by more than ``accuracy``. A cell where :math:`a_\rho` or
-    :math:`n_1` may vanish has an infinite bound: a finite result proves that
+    and :math:`|P_1| \in [(|n_{1c}| - d_{n_1})/(|a_{1c}| + d_{a_1}), (|n_{1c}| + d_{n_1})/
+    (|a_{1c}| - d_{a_1})]` gives an interval :math:`[\kappa_-, \kappa_+]` of the (increasing
+    in :math:`|P_1|`) gain. With :math:`\kappa_+ < 2`, the numerator
+    :math:`2\mathrm{Re}\Delta - \kappa|\Delta|^2 \ge \nu = 2(\mathrm{Re}\Delta_c - d_\Delta)
+    - \kappa_+(|\Delta_c| + d_\Delta)^2` and the cell's bound is :math:`1 - \nu/(2 -
+    \kappa_-)` for :math:`\nu \ge 0`, :math:`1 - \nu/(2 - \kappa_+)` otherwise. Cells are
+    split (in frequency or in rho, whichever share is larger) until none exceeds the best
+    attained value by more than ``accuracy``. A cell where :math:`a_\rho` or :math:`n_1` may
+    vanish, or :math:`\kappa_+ \ge 2`, has an infinite bound: a finite result proves that
     :math:`\Phi_\rho` has no eigenvalue on the unit circle for any rho of the range (with
-    stability at rho_min: Schur stable on the whole range) and that :math:`P_1` has no zero
-    on it. Frequencies in :math:`[-\pi/h, 0]` give the conjugate values.
+    stability at rho_min and rho = 1: Schur stable), that :math:`P_1` has no zero on it and
+    that the model's own gain stays below 2. Frequencies in :math:`[-\pi/h, 0]` give the
+    conjugate values.
 
     Parameters
     ----------
@@ -494,8 +547,10 @@ def mismatch_symbol_bound(
         As :func:`rcopt.plant_ilc.mode_loop`.
     rho_min, rho_max : float
         The range of rho (:func:`rcopt.plant_ilc.inertia_ratio_range`).
-    kappa : float
-        The law's largest learning gain (module docstring), > 0.
+    kappa_scale, kappa_floor : float
+        The gain :math:`\kappa_\omega` = ``kappa_scale |P_1|^2`` (gradient: beta /
+        lambda_min(M_n)^2) or ``kappa_scale |P_1|^2 / (|P_1|^2 + kappa_floor)`` (norm-optimal:
+        the step fraction g and (r/q) lambda_min(M_n)^2).
     accuracy, decide_at, max_cells
         As :func:`rcopt.plant_ilc.symbol_bound`.
     slack : float
@@ -506,46 +561,60 @@ def mismatch_symbol_bound(
 
     Returns
     -------
-    MismatchSymbolBound
+    RelativeSymbolBound
 
     Examples
     --------
-    >>> b = mismatch_symbol_bound(Kp=100, Kd=20, observer_gain=40, sample_time_s=1e-3,
-    ...                           rho_min=1.0, rho_max=1.0, kappa=0.5)
-    >>> bool(0.5 <= b.upper <= 0.5 + 1e-4), b.stable
+    >>> b = relative_symbol_bound(Kp=100, Kd=20, observer_gain=40, sample_time_s=1e-3,
+    ...                           rho_min=0.9, rho_max=1.0, kappa_scale=1.0,
+    ...                           kappa_floor=1e-12)
+    >>> bool(b.lower <= b.upper <= b.lower + 1e-4 and b.upper < 1), b.stable
     (True, True)
     """
     t0 = time.perf_counter()
     h = check_scalar("sample_time_s", sample_time_s, positive=True)
     tol = check_scalar("accuracy", accuracy, positive=True)
-    kap = check_scalar("kappa", kappa, positive=True)
+    k_scale = check_scalar("kappa_scale", kappa_scale, positive=True)
+    k_floor = None if kappa_floor is None else check_scalar("kappa_floor", kappa_floor,
+                                                            positive=True)
     r_lo = check_scalar("rho_min", rho_min, positive=True)
     r_hi = check_scalar("rho_max", rho_max, positive=True)
     if r_hi < r_lo:
         raise InputError(f"rho_max = {r_hi!r} < rho_min = {r_lo!r}; expected a range.")
     loop = _Loop(Kp, Kd, observer_gain, h)
     stable = loop.stable(r_lo) and loop.stable(1.0)
-
     mis = _Mismatch(loop, 0.5 * (r_lo + r_hi))
 
     def evaluate(w, dw, r, dr):
-        D, dD, pw, pr = mis.cells(w, dw, r, dr)
-        value = np.abs(1.0 - kap * D)
-        return value, value + kap * dD, pr > pw
+        D, dD, pw, pr, (n1, dn1, a1, da1) = mis.cells(w, dw, r, dr)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p_c = (n1 / a1) ** 2
+            p_lo = (np.maximum(n1 - dn1, 0.0) / (a1 + da1)) ** 2
+            p_hi = (n1 + dn1) ** 2 / np.maximum(a1 - da1, 0.0) ** 2
+        k_c, k_lo, k_hi = (_gain(p, k_scale, k_floor) for p in (p_c, p_lo, p_hi))
+        aD = np.abs(D)
+        value = 1.0 - (2.0 * D.real - k_c * aD**2) / (2.0 - k_c)
+        nu = 2.0 * (D.real - dD) - k_hi * (aD + dD) ** 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            upper = 1.0 - nu / np.where(nu >= 0.0, 2.0 - k_lo, 2.0 - k_hi)
+        ok = np.isfinite(dD) & (k_hi < 2.0) & np.isfinite(upper) & (a1 > da1)
+        upper = np.where(ok, upper + ROUNDING * (1.0 + np.abs(upper)), np.inf)
+        return value, upper, pr > pw
 
     up, lo, wb, rb, refined, total = _branch_and_bound(
         evaluate, _initial_cells(h, r_lo, r_hi), tol, decide_at, max_cells,
-        "mismatch_symbol_bound", slack)
+        "relative_symbol_bound", slack)
     refined = refined and up - lo <= tol
-    return MismatchSymbolBound(
+    # the gain and the growth where the supremum is attained
+    zeros = np.zeros(1)
+    Dw, _, _, _, (n1, _, a1, _) = mis.cells(np.array([wb]), zeros, np.array([rb]), zeros)
+    k_w = float(_gain((n1 / a1) ** 2, k_scale, k_floor)[0])
+    growth = float(abs(1.0 - k_w * Dw[0])) if lo > 1.0 else None
+    return RelativeSymbolBound(
         upper=up, lower=lo, accuracy=tol, omega_rad_s=wb, rho=rb, rho_min=r_lo, rho_max=r_hi,
-        kappa=kap, stable=bool(stable and math.isfinite(up)), refined=refined, n_cells=total,
+        gain_at_worst=k_w, growth_per_trial=growth,
+        stable=bool(stable and math.isfinite(up)), refined=refined, n_cells=total,
         elapsed_s=time.perf_counter() - t0)
-
-
-# --------------------------------------------------------------------------------------------
-# A problem file and its law
-# --------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -559,19 +628,20 @@ class PlantSymbolAnalysis:
     analysed: bool
     """False when the loop or the law is outside what this covers (``reason`` says why)."""
     kappa: float
-    """The largest learning gain (module docstring); NaN when not analysed."""
+    """The largest learning gain of the frozen model (module docstring); NaN when not
+    analysed."""
     kappa_how: str
     """How kappa was obtained, in words."""
     rho_range: InertiaRatioRange | None
     """The proven rho range."""
-    bound: MismatchSymbolBound | None
-    """The proven bound of s."""
+    bound: RelativeSymbolBound | None
+    """The proven bound of sup sigma (the larger of the gain's two ends)."""
     margin: float
     """Certified only if ``bound.upper < 1 - margin``."""
     accuracy: float
     """Requested accuracy of the bound (below the margin)."""
     holds: bool
-    """s < 1 - margin, proven (long-horizon, frozen configuration)."""
+    """sup sigma < 1 - margin, proven (long-horizon, frozen configuration)."""
     reason: str
     """The numbers behind the verdict."""
     elapsed_s: float
@@ -647,7 +717,7 @@ def plant_symbol_analysis(
     margin, accuracy : float
         As :func:`rcopt.plant_ilc.plant_ilc_analysis` (margin > accuracy).
     slack : float
-        As :func:`mismatch_symbol_bound`: the bound is refined to within
+        As :func:`relative_symbol_bound`: the bound is refined to within
         ``max(accuracy, slack (1 - margin - attained))`` of the attained value.
 
     Returns
@@ -675,18 +745,18 @@ def plant_symbol_analysis(
         return not_analysed(why)
     model, plants = _model_and_plants(spec, scope)
     rr = inertia_ratio_range(model, plants)
-    # lambda_min(M_n(c)) is concave in c = cos(theta2) (M_n affine in c): its minimum over
-    # the configurations is at c = -1 or c = 1
-    lam_min = min(float(eigh(model[0] + c * model[1], eigvals_only=True)[0]) for c in (-1, 1))
+    lam_lo, lam_hi = _lambda_min_range(model)
     if law == "gradient":
         if step_size is None:
             raise InputError("plant_symbol_analysis(law='gradient') needs step_size (beta).")
         beta = check_scalar("step_size", step_size, positive=True)
         gb = model_gain_bound(**gains, sample_time_s=h, accuracy=acc)
-        kappa = beta * gb.upper**2 / lam_min**2
-        how = (f"kappa = beta sup|P_1|^2 / lambda_min(M_n)^2 = {beta:.6g} x {gb.upper:.6g}^2 / "
-               f"{lam_min:.6g}^2 (sup|P_1| proven, attained {gb.lower:.6g} at "
-               f"{gb.omega_rad_s:.4g} rad/s; lambda_min over every configuration)")
+        ends = [(beta / lam_lo**2, None), (beta / lam_hi**2, None)]
+        kappa = beta * gb.upper**2 / lam_lo**2
+        how = (f"kappa_omega = beta |P_1|^2 / lambda_min(M_n)^2, beta = {beta:.6g}, "
+               f"lambda_min in [{lam_lo:.6g}, {lam_hi:.6g}] over the configurations; its "
+               f"largest value beta sup|P_1|^2 / lambda_min^2 <= {kappa:.6g} (the frozen "
+               f"model's beta ||G||^2; sup|P_1| <= {gb.upper:.6g} proven)")
     else:
         qv, rv = _uniform("q_e", q_e), _uniform("r", r)
         if qv is None or rv is None:
@@ -702,41 +772,65 @@ def plant_symbol_analysis(
                                       dtype=float)).ravel()
         if gs.size == 0 or not np.all((gs > 0) & (gs <= 1)):
             raise InputError(f"relaxation = {relaxation!r}; expected step fractions in (0, 1].")
+        eps = rv / qv
+        ends = [(float(gs.max()), eps * lam_lo**2), (float(gs.min()), eps * lam_hi**2)]
         kappa = float(gs.max())
-        how = (f"kappa = the largest step fraction g = {kappa:g} (covers every g of "
-               f"{sorted(set(gs.tolist()))}; weight ratio r/q = {rv / qv:.3g}, which only "
-               "lowers the gain at high frequency)")
-    bound = mismatch_symbol_bound(**gains, sample_time_s=h, rho_min=rr.rho_min,
-                                  rho_max=rr.rho_max, kappa=kappa, accuracy=acc,
-                                  decide_at=1.0 - marg, slack=slack)
-    holds = bool(bound.stable and bound.upper < 1.0 - marg)
-    where = (f"s = sup |1 - kappa P_rho/P_1| <= {bound.upper:.6f} (attained {bound.lower:.6f} "
-             f"at {bound.omega_rad_s:.4g} rad/s, rho = {bound.rho:.4f}) over rho in "
-             f"[{rr.rho_min:.4f}, {rr.rho_max:.4f}] ({scope}, RK4 at h = {h:g} s); {how}")
-    if not bound.stable:
-        reason = f"the sampled loop is not stable for every rho, or P_1 vanishes; {where}"
+        how = (f"kappa_omega = g |P_1|^2 / (|P_1|^2 + (r/q) lambda_min(M_n)^2), g in "
+               f"[{gs.min():g}, {gs.max():g}] (the step fractions used), r/q = {eps:.3g}, "
+               f"lambda_min in [{lam_lo:.6g}, {lam_hi:.6g}] over the configurations")
+    # sigma is monotone in kappa_omega at each (omega, rho) (its derivative has the sign of
+    # |Delta|^2 - Re Delta), so the two ends of the gain's range bound every gain between
+    bounds = [relative_symbol_bound(**gains, sample_time_s=h, rho_min=rr.rho_min,
+                                    rho_max=rr.rho_max, kappa_scale=k, kappa_floor=f,
+                                    accuracy=acc, decide_at=1.0 - marg, slack=slack)
+              for k, f in dict.fromkeys(ends)]
+    bound = max(bounds, key=lambda b: (b.upper, b.lower))
+    stable = all(b.stable for b in bounds)
+    holds = bool(stable and bound.upper < 1.0 - marg)
+    where = (f"sup sigma <= {bound.upper:.6f} (attained {bound.lower:.6f} at "
+             f"{bound.omega_rad_s:.4g} rad/s, rho = {bound.rho:.4f}, gain "
+             f"{bound.gain_at_worst:.3g}) over rho in [{rr.rho_min:.4f}, {rr.rho_max:.4f}] "
+             f"({scope}, RK4 at h = {h:g} s; {len(bounds)} gain end(s)); {how}")
+    if not stable:
+        reason = (f"the sampled loop is not stable for every rho, P_1 vanishes on the unit "
+                  f"circle, or the model's own gain reaches 2; {where}")
     elif holds:
-        reason = (f"{where} < 1 - margin = {1.0 - marg:g}: monotone in the W-norm for the "
-                  "long-horizon operator at every frozen configuration; the finite trial is "
-                  "not covered")
+        reason = (f"{where} < 1 - margin = {1.0 - marg:g}: the plant keeps at least "
+                  f"{1.0 - bound.upper:.3g} of the model's contraction at every frequency; "
+                  "monotone in the W-norm for the long-horizon operator at every frozen "
+                  "configuration; the finite trial is not covered")
     else:
         reason = f"{where} >= 1 - margin = {1.0 - marg:g}"
-        if bound.lower > 1.0:
-            reason += (f": with the gain kappa the error near {bound.omega_rad_s:.3g} rad/s "
-                       "grows on the plant")
+        if bound.growth_per_trial is not None:
+            reason += (f": on the plant the error near {bound.omega_rad_s:.3g} rad/s grows by "
+                       f"{bound.growth_per_trial:.6g} per trial (long horizon)")
     return PlantSymbolAnalysis(**base, analysed=True, kappa=kappa, kappa_how=how, rho_range=rr,
                                bound=bound, holds=holds, reason=reason,
                                elapsed_s=time.perf_counter() - t0)
 
 
+def _lambda_min_range(model: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
+    """Proven [min, upper bound of max] of lambda_min(M_n(c)) over c = cos(theta2) in [-1, 1].
+
+    lambda_min is concave in c (M_n affine in c), so its minimum is at c = +-1; its maximum is
+    at most the largest value on a grid plus its Lipschitz constant ||M_1||_2 times half the
+    spacing (Weyl's inequality)."""
+    M0, M1 = model
+    c = np.linspace(-1.0, 1.0, 201)
+    lam = np.array([eigh(M0 + ci * M1, eigvals_only=True)[0] for ci in c])
+    lip = float(np.linalg.norm(M1, 2))
+    return float(min(lam[0], lam[-1])), float(lam.max() + lip * 0.5 * (c[1] - c[0]))
+
+
 def plant_symbol_condition(spec: ProblemSpec, law: str, **options: Any) -> LawConvergence:
     """:func:`plant_symbol_analysis` as a :class:`~rcopt.learning.LawConvergence` (status
-    :data:`STATUS`, value the proven bound of s, limit ``1 - margin``), for ``rcopt verify``.
+    :data:`STATUS`, value the proven bound of sup sigma, limit ``1 - margin``), for ``rcopt
+    verify``.
 
     ``options`` are :func:`plant_symbol_analysis`'s keywords.
     """
     a = plant_symbol_analysis(spec, law, **options)
-    cond = "sup |1 - kappa P_rho/P_1| < 1 - margin (frozen, long horizon)"
+    cond = "sup sigma < 1 - margin (relative learning symbol; frozen, long horizon)"
     scope = a.scope
     if not a.analysed or a.bound is None:
         return _result(law, cond, math.nan, 1.0 - a.margin, scope, "not analysed", a.reason,
