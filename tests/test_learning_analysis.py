@@ -520,3 +520,37 @@ def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
     odd = plant_symbol_condition(spec, "norm-optimal", relaxation=[1.0], q_e=[1.0, 2.0],
                                  r=[1e-12, 1e-12], s=[0.0, 0.0])
     assert odd.status == "not analysed" and "differ between joints" in odd.reason
+
+
+@pytest.mark.slow
+def test_the_simulator_follows_the_plant_symbol_verdict():
+    """A plant the long-horizon symbol certifies converges without a rise; one it refuses
+    grows at about the predicted rate per trial (painting, the norm-optimal law with the full
+    step throughout; docs/learning.md's table)."""
+    import dataclasses
+
+    from rcopt.law_comparison import plant_condition
+    from rcopt.problem import load_problem, problems_dir
+    from rcopt.simulation import learning_law, simulate
+    from rcopt.trial import trial_setup
+
+    base = load_problem(problems_dir() / "painting.toml")
+    base = dataclasses.replace(base, ilc=dataclasses.replace(base.ilc, law="norm-optimal",
+                                                             relaxation_final=1.0))
+    r = base.robot
+    for scale, trials in ((0.55, 30), (0.4, 40)):
+        spec = dataclasses.replace(base, plant=dataclasses.replace(
+            base.plant, masses=tuple(scale * m for m in r.masses),
+            inertias=tuple(scale * i for i in r.inertias)))
+        setup = trial_setup(spec)
+        law = learning_law(setup, "norm-optimal")
+        cond = plant_condition(law, setup)
+        rms = simulate(spec, setup=setup, iterations=trials, progress=False, law=law).rms_rad
+        if scale == 0.55:
+            assert cond.holds and cond.status == "proven (long-horizon symbol)"
+            assert np.all(np.diff(rms) < 0) and rms[-1] < 1e-3 * rms[0]
+        else:
+            assert not cond.holds
+            predicted = cond.details.bound.growth_per_trial
+            measured = (rms[-1] / rms[-11]) ** 0.1
+            assert 1.0 < predicted and measured == pytest.approx(predicted, rel=0.05)

@@ -87,6 +87,11 @@ certifies; a value above the limit is a witness that the condition fails (its Ri
 grows). No upper bound is proven at the trial's size. Both
 operators have norm >= 1 (e(t_0) is out of the input's reach: :math:`M` is the identity on it),
 so what the estimate can show is growth above 1.
+
+**The plant condition proven for the long-horizon symbol**: :mod:`rcopt.learning.plant_symbol`
+(the frozen loop of :mod:`rcopt.plant_ilc`, the relative learning symbol of the gradient and
+norm-optimal laws, status "proven (long-horizon symbol)"); it is what
+:func:`rcopt.law_comparison.plant_condition` reports where it covers the loop.
 """
 
 from __future__ import annotations
