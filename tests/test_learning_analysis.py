@@ -403,12 +403,14 @@ def test_relative_symbol_is_zero_on_the_model_and_matches_its_closed_form():
     np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-12)  # 2e-7 at Nyquist
 
 
-@pytest.mark.parametrize("rho_range, floor", [((0.9, 1.0), 1e-11), ((0.7, 0.8), None)])
-def test_relative_symbol_bound_contains_every_sampled_value(rho_range, floor):
+@pytest.mark.parametrize("rho_range, floor, observer", [
+    ((0.9, 1.0), 1e-11, True), ((0.7, 0.8), None, True), ((0.8, 1.0), 1e-11, False)])
+def test_relative_symbol_bound_contains_every_sampled_value(rho_range, floor, observer):
     from rcopt.learning.plant_symbol import relative_symbol, relative_symbol_bound
 
+    loop = LOOP if observer else {**LOOP, "observer_gain": None}
     scale = 1.0 if floor is not None else 1e5 / 2.4**2
-    b = relative_symbol_bound(**LOOP, rho_min=rho_range[0], rho_max=rho_range[1],
+    b = relative_symbol_bound(**loop, rho_min=rho_range[0], rho_max=rho_range[1],
                               kappa_scale=scale, kappa_floor=floor, accuracy=1e-4)
     assert b.stable and b.refined and b.lower <= b.upper <= b.lower + 1e-4
     rng = np.random.default_rng(3)
@@ -416,7 +418,7 @@ def test_relative_symbol_bound_contains_every_sampled_value(rho_range, floor):
                         np.geomspace(0.01, 100.0, 200), [b.omega_rad_s]])
     worst = -np.inf
     for rho in np.concatenate([rng.uniform(*rho_range, 6), rho_range, [b.rho]]):
-        v = relative_symbol(w, float(rho), kappa_scale=scale, kappa_floor=floor, **LOOP)
+        v = relative_symbol(w, float(rho), kappa_scale=scale, kappa_floor=floor, **loop)
         worst = max(worst, float(np.max(v)))
     assert worst <= b.upper + 1e-12
     assert worst >= b.lower - 1e-9  # the attained value is a value of the symbol
@@ -516,6 +518,9 @@ def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
     assert bad.status == STATUS and not bad.holds
     growth = bad.details.bound.growth_per_trial
     assert 1.2 < growth < 1.35 and "grows by" in bad.reason
+    # a gradient step whose frozen gain reaches 2 at the worst configuration is refused
+    big = plant_symbol_condition(spec, "gradient", step_size=2.2 * 2.39853**2 / 0.01**2)
+    assert big.status == STATUS and not big.holds and "gain reaches 2" in big.reason
     # weights that differ between joints are outside the derivation: not analysed
     odd = plant_symbol_condition(spec, "norm-optimal", relaxation=[1.0], q_e=[1.0, 2.0],
                                  r=[1e-12, 1e-12], s=[0.0, 0.0])
@@ -554,3 +559,25 @@ def test_the_simulator_follows_the_plant_symbol_verdict():
             predicted = cond.details.bound.growth_per_trial
             measured = (rms[-1] / rms[-11]) ** 0.1
             assert 1.0 < predicted and measured == pytest.approx(predicted, rel=0.05)
+
+
+def test_plant_condition_keeps_the_lanczos_estimate_as_a_method():
+    """``method="lanczos"`` is the matrix-free estimate at the trial's size (status
+    "estimated"); the default is the proven long-horizon symbol (same law, same setup)."""
+    import dataclasses
+
+    from rcopt.law_comparison import plant_condition
+    from rcopt.problem import load_problem, problems_dir
+    from rcopt.simulation import learning_law
+    from rcopt.trial import trial_setup
+
+    spec = load_problem(problems_dir() / "painting.toml")
+    spec = dataclasses.replace(spec, ilc=dataclasses.replace(spec.ilc, law="norm-optimal"))
+    setup = trial_setup(spec, None, 0.05)
+    law = learning_law(setup, "norm-optimal", backend="vm")
+    est = plant_condition(law, setup, backend="vm", method="lanczos", lanczos_steps=10)
+    sym = plant_condition(law, setup, backend="vm")
+    assert est.status == "estimated" and "Lanczos" in est.reason
+    assert sym.status == "proven (long-horizon symbol)" and sym.holds
+    with pytest.raises(InputError, match="method"):
+        plant_condition(law, setup, method="svd")

@@ -593,7 +593,11 @@ def relative_symbol_bound(
             p_hi = (n1 + dn1) ** 2 / np.maximum(a1 - da1, 0.0) ** 2
         k_c, k_lo, k_hi = (_gain(p, k_scale, k_floor) for p in (p_c, p_lo, p_hi))
         aD = np.abs(D)
-        value = 1.0 - (2.0 * D.real - k_c * aD**2) / (2.0 - k_c)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            value = 1.0 - (2.0 * D.real - k_c * aD**2) / (2.0 - k_c)
+        # where the model's own gain is >= 2 the model itself does not converge: sigma is
+        # unbounded there, which settles the verdict (no refinement can lower it)
+        value = np.where(k_c >= 2.0, np.inf, value)
         nu = 2.0 * (D.real - dD) - k_hi * (aD + dD) ** 2
         with np.errstate(divide="ignore", invalid="ignore"):
             upper = 1.0 - nu / np.where(nu >= 0.0, 2.0 - k_lo, 2.0 - k_hi)
@@ -791,9 +795,13 @@ def plant_symbol_analysis(
              f"{bound.omega_rad_s:.4g} rad/s, rho = {bound.rho:.4f}, gain "
              f"{bound.gain_at_worst:.3g}) over rho in [{rr.rho_min:.4f}, {rr.rho_max:.4f}] "
              f"({scope}, RK4 at h = {h:g} s; {len(bounds)} gain end(s)); {how}")
-    if not stable:
+    if not stable and bound.gain_at_worst >= 2.0:
+        reason = (f"the model's own gain reaches 2 ({bound.gain_at_worst:.4g} at "
+                  f"{bound.omega_rad_s:.3g} rad/s): at the worst configuration the frozen model "
+                  f"itself is not monotone with this step; {where}")
+    elif not stable:
         reason = (f"the sampled loop is not stable for every rho, P_1 vanishes on the unit "
-                  f"circle, or the model's own gain reaches 2; {where}")
+                  f"circle, or the model's own gain reaches 2 on a cell; {where}")
     elif holds:
         reason = (f"{where} < 1 - margin = {1.0 - marg:g}: the plant keeps at least "
                   f"{1.0 - bound.upper:.3g} of the model's contraction at every frequency; "
