@@ -452,7 +452,7 @@ def test_certificate_carries_the_running_law_and_never_certifies_it_on_the_pd_an
         rep = reports[scope]
         law = json.loads(json.dumps(certificate_dict(rep), allow_nan=False))["law"]
         assert law["name"] == "norm-optimal" and law["certified"] is certified
-        # ... but the law that runs decides: on the plant its condition is only estimated
+        # ... but the law that runs decides: on the plant its condition is not the trial's
         assert rep.certified is certified
         assert ("NOT CERTIFIED" in rep.verdict_line()) is not certified
         model = [c for c in law["conditions"] if c["scope"] == "model's linearisation"]
@@ -460,8 +460,10 @@ def test_certificate_carries_the_running_law_and_never_certifies_it_on_the_pd_an
         assert model[0]["margin"] == pytest.approx(model[0]["limit"] - model[0]["value"])
         assert "step fraction g = 0.5" in model[0]["reason"]
         plant = [c for c in law["conditions"] if c["scope"] == "plant of the file"]
-        assert [c["status"] for c in plant] == ["estimated"]  # never certifies
-        assert plant[0]["value"] > 0.99 and "lower bound" in plant[0]["reason"]
+        # proven for the long-horizon symbol only: holds, but never certifies the trial
+        assert [c["status"] for c in plant] == ["proven (long-horizon symbol)"]
+        assert plant[0]["holds"] and plant[0]["value"] < plant[0]["limit"]
+        assert "the finite trial is not covered" in plant[0]["reason"]
         assert any(r.startswith("learning law norm-optimal (plant of the file)")
                    for r in rep.reasons) is not certified
         assert "learning law that runs         norm-optimal" in rep.summary()
