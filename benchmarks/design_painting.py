@@ -19,9 +19,14 @@ difference is printed.
 Each child runs in an empty directory: ``python -m`` puts the working directory first on
 ``sys.path``, ahead of ``PYTHONPATH``, which selects the tree.
 
+``--no-sdp-cache`` runs every child with ``RCOPT_SDP_CACHE=0``: the certificate solves every
+SDP in every run (as after an edit that changes the LMIs), while the compiled code stays cached
+after the cold run.
+
 Usage::
 
-    python benchmarks/design_painting.py --repeat 3 [--old /tmp/rcopt_old] [--limit 60]
+    python benchmarks/design_painting.py --repeat 3 [--old /tmp/rcopt_old] [--no-sdp-cache]
+        [--limit 60]
 
 Exit code 1 when a run of the new tree exceeds ``--limit`` seconds or does not exit 0.
 """
@@ -73,12 +78,17 @@ def run_once(task: str, tree: Path, env: dict[str, str],
 #: finds the cold run's answers) and the number of bounds the robustness bisection computed.
 SKIP = ("time", "elapsed", "wall", "timing", "cached", "evaluations")
 
+#: Keys skipped by their whole name: the decay LMI's bisection steps and solve counts (which
+#: steps were solved, not their result: alpha = 0 is solved only when the first step fails).
+SKIP_KEYS = ("bisection", "n_solves")
+
 
 def _numbers(x: object, skip: tuple[str, ...] = SKIP) -> list:
-    """Every number of a JSON document, wall times (and the other :data:`SKIP` keys) aside, in
-    document order."""
+    """Every number of a JSON document, wall times (and the other :data:`SKIP` and
+    :data:`SKIP_KEYS` keys) aside, in document order."""
     if isinstance(x, dict):
-        return [v for k, val in x.items() if not any(s in k for s in skip)
+        return [v for k, val in x.items()
+                if not any(s in k for s in skip) and k not in SKIP_KEYS
                 for v in _numbers(val, skip)]
     if isinstance(x, list):
         return [v for val in x for v in _numbers(val, skip)]
@@ -118,6 +128,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="warm runs after the cold one")
     parser.add_argument("--limit", type=float, default=60.0, help="time limit per run, s")
     parser.add_argument("--old", type=Path, help="another rcopt tree to run side by side")
+    parser.add_argument("--no-sdp-cache", action="store_true",
+                        help="RCOPT_SDP_CACHE=0 in every child: every run solves every SDP")
     parser.add_argument("extra", nargs="*", help="more arguments for rcopt design (after --)")
     args = parser.parse_args(argv)
 
@@ -133,6 +145,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             env = dict(os.environ)
             env["RCOPT_CACHE_DIR"] = str(Path(caches) / name / "rcopt")
             env["MPLCONFIGDIR"] = str(Path(caches) / name / "matplotlib")
+            if args.no_sdp_cache:
+                env["RCOPT_SDP_CACHE"] = "0"
             envs[name] = env
         for k in range(args.repeat + 1):
             for name, tree in trees.items():
@@ -147,7 +161,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 r["codes"].append(code)
                 r["metrics"], r["cert"], r["stderr"] = metrics, cert, err
                 loads.append(os.getloadavg())
-    result: dict = {"command": f"rcopt design --task {args.task} --out DIR " + " ".join(args.extra)}
+    result: dict = {"command": f"rcopt design --task {args.task} --out DIR " + " ".join(args.extra),
+                    "sdp_cache": "off" if args.no_sdp_cache else "on"}
     for name, r in runs.items():
         methods = r["metrics"].get("methods", {})
         result[name] = {
