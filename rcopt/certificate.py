@@ -1202,6 +1202,13 @@ def _certify_beside(
     )
 
 
+def _unproven_status(status: str) -> str:
+    """Why a condition that holds does not certify, in words (``status`` of a LawConvergence)."""
+    if status.startswith("proven (long-horizon symbol"):
+        return "holds for the long-horizon symbol only, not proven on the trial's horizon"
+    return f"{status}, not proven"
+
+
 def with_learning_law(report: StabilityReport, cond: Any) -> StabilityReport:
     """The report for a learning law other than PD (``[ilc].law``), from its conditions.
 
@@ -1211,16 +1218,18 @@ def with_learning_law(report: StabilityReport, cond: Any) -> StabilityReport:
     :class:`rcopt.learning.analysis.LawConvergence`, and ``as_dict()``;
     :func:`rcopt.law_comparison.certify_law` builds it). The law is certified for the scope
     only if every condition of that scope is proven and holds: for the nominal scope the
-    model's conditions; for the plant or the set also the condition with the plant's trial
-    map, which at the trial's size is estimated (a Lanczos lower bound of the norm), not
-    proven, so such a law is shown with that number but never certified for the plant.
+    model's conditions; for the plant or the set also the plant's condition, which is
+    proven for the long-horizon symbol of the frozen loop only
+    (:mod:`rcopt.learning.plant_symbol`) or estimated (a Lanczos lower bound of the norm of
+    the plant's trial map) where that analysis does not cover the loop: such a law is shown
+    with that number but never certified for the plant.
     """
     needed = [c for c in cond.conditions
               if report.scope_key != "nominal" or c.scope != "plant of the file"]
     failing = [c for c in needed if not (c.holds and c.status == "proven")]
     reasons = [f"learning law {cond.law} ({c.scope}): {c.condition}: "
                + ("not analysed" if c.status == "not analysed" else
-                  "FAILS" if not c.holds else f"{c.status}, not proven")
+                  "FAILS" if not c.holds else _unproven_status(c.status))
                + f": {c.reason}" for c in failing]
     if not needed:
         reasons.append(f"learning law {cond.law}: no condition analysed")

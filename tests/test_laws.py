@@ -466,6 +466,10 @@ def test_certificate_carries_the_running_law_and_never_certifies_it_on_the_pd_an
         assert "the finite trial is not covered" in plant[0]["reason"]
         assert any(r.startswith("learning law norm-optimal (plant of the file)")
                    for r in rep.reasons) is not certified
+        if not certified:  # the reason says why a condition that holds does not certify
+            why = " ".join(r for r in rep.reasons if "(plant of the file)" in r)
+            assert "holds for the long-horizon symbol only" in why
+            assert "proven (long-horizon symbol), not proven" not in why
         assert "learning law that runs         norm-optimal" in rep.summary()
     # the gradient law's step bound is estimated, not proven: not certified even on the model
     grad = with_ilc(painting, law="gradient")
