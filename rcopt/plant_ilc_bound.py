@@ -106,6 +106,7 @@ __all__ = [
     "LiftedCell",
     "LiftedPlantBound",
     "markov_variation_bound",
+    "lifted_norm_at",
     "lifted_plant_bound",
     "with_lifted_bound",
 ]
@@ -352,6 +353,47 @@ def _centre_bounds(
     return lower, op
 
 
+def lifted_norm_at(
+    rho: float,
+    *,
+    Kp: float,
+    Kd: float,
+    observer_gain: float | None,
+    kp: float,
+    kd: float,
+    sample_time_s: float,
+    delta: int,
+    n_samples: int,
+    q_filter_cutoff_hz: float | None = None,
+    settings: IlcAnalysisSettings | None = None,
+) -> float:
+    """``||Q (I - S_Delta H_rho)||_2`` on ``n_samples`` samples at one rho, by Lanczos.
+
+    The Ritz value of the same computed operator as a grid point of
+    :func:`lifted_plant_bound` (attained: a lower bound of the norm, and of its supremum over
+    any rho range containing ``rho``). It refuses a range at the cost of one Lanczos run,
+    where it reaches ``1 - margin``.
+
+    Examples
+    --------
+    >>> v = lifted_norm_at(0.95, Kp=100, Kd=20, observer_gain=40, kp=100, kd=20,
+    ...                    sample_time_s=1e-3, delta=1, n_samples=300, q_filter_cutoff_hz=20.0)
+    >>> bool(0.8 < v < 0.9)
+    True
+    """
+    cfg = settings or IlcAnalysisSettings()
+    n = int(check_scalar("n_samples", n_samples, integer=True, positive=True))
+    d = int(check_scalar("delta", delta, integer=True, nonnegative=True))
+    if d >= n:
+        raise InputError(f"delta = {d} is not below n_samples = {n}.")
+    h = check_scalar("sample_time_s", sample_time_s, positive=True)
+    loop = mode_loop(check_scalar("rho", rho, positive=True), Kp=Kp, Kd=Kd,
+                     observer_gain=observer_gain, kp=kp, kd=kd, sample_time_s=h)
+    y = _markov_states(loop.Phi, loop.Gamma, n)
+    a = None if q_filter_cutoff_hz is None else q_filter_pole(q_filter_cutoff_hz, h)
+    return _centre_bounds(kp * y[:, 0] + kd * y[:, 1], d, a, cfg, seed=1)[0]
+
+
 def lifted_plant_bound(
     *,
     Kp: float,
@@ -442,18 +484,25 @@ def lifted_plant_bound(
         "sum_m |c_m(rho) - c_m(rho_c)| (weighted-norm recursion on the exact degree-4 "
         "polynomials Phi(rho), Gamma(rho)); adaptive rho grid"
     )
-    stack = [(lo0, hi0)]
+    # each cell carries an estimate of its centre's norm (its parent's Lanczos value; None for
+    # the whole range): a cell whose variation is far above the room that estimate leaves is
+    # halved at once, without its own Lanczos run (the variation is cheap, Lanczos is not)
+    stack: list[tuple[float, float, float | None]] = [(lo0, hi0, None)]
     done: list[LiftedCell] = []
     best_lower, best_rho = -math.inf, lo0
     examined = 0
     reason = ""
     while stack:
-        lo, hi = stack.pop()
+        lo, hi, est = stack.pop()
         examined += 1
         rc = 0.5 * (lo + hi)
         r = max(hi - rc, rc - lo)
         c_hat, V = markov_variation_bound(rc, r, **gains)
         var = factor * V
+        if (est is not None and est < thr and var > 0.75 * (thr - est)
+                and r > min_half_width and examined < max_cells):
+            stack.extend([(rc, hi, est), (lo, rc, est)])
+            continue
         lower, _ = _centre_bounds(c_hat, d, a, cfg, seed=examined)
         if lower > best_lower:
             best_lower, best_rho = lower, rc
@@ -471,9 +520,11 @@ def lifted_plant_bound(
         room = thr - lower
         want = 0.75 * room if accuracy is None else min(0.75 * room, 0.5 * accuracy)
         if var > want and r > min_half_width and examined < max_cells:
-            k = min(64, max(2, math.ceil(var / (0.8 * want))))
+            # halve (the variation grows faster than the width: a split into var / want
+            # pieces would make them far narrower than needed); the halves are screened above
+            k = 2
             edges = np.linspace(lo, hi, k + 1)
-            stack.extend(zip(edges[:-1], edges[1:], strict=True))
+            stack.extend((x, y, lower) for x, y in zip(edges[:-1], edges[1:], strict=True))
             continue
         budget = min(0.45 * (room - var) / 2.05, 0.25 * (1.0 - lower), 0.05)
         if accuracy is not None:
@@ -490,7 +541,7 @@ def lifted_plant_bound(
         elif upper_c < thr and r > min_half_width and examined < max_cells:
             k = min(64, max(2, math.ceil(2.0 * var / (thr - upper_c))))
             edges = np.linspace(lo, hi, k + 1)
-            stack.extend(zip(edges[:-1], edges[1:], strict=True))
+            stack.extend((x, y, lower) for x, y in zip(edges[:-1], edges[1:], strict=True))
         else:
             done.append(cell)
             reason = (

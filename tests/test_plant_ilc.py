@@ -341,6 +341,110 @@ def test_robustness_margins_agree_with_the_set_verdict(tmp_path):
     assert m.payload_kg.certified_at > 0.0
 
 
+Q20 = {"Delta_s = 0.001": "Delta_s = 0.001\nq_filter_cutoff_hz = 20.0"}
+
+
+def _uniform_set(tmp_path, e, *reps):
+    return painting_spec(tmp_path, *reps, {"[simulation]": (
+        f"[uncertainty]\nmass_scale_min = {1 - e!r}\nmass_scale_max = {1 + e!r}\n"
+        f"inertia_scale_min = {1 - e!r}\ninertia_scale_max = {1 + e!r}\n\n[simulation]")},
+        name=f"e{e}.toml")
+
+
+def test_robustness_margins_for_delta_two_rest_on_the_attained_symbol(tmp_path):
+    """delta = 2 without a Q-filter (before: InputError). The symbol exceeds 1 near Nyquist
+    for every rho (1.0101 on the shipped plant), so even the smallest set is refused, by a
+    value attained, and no lifted bound is computed (it could not decide anything)."""
+    spec = painting_spec(tmp_path, {"Delta_s = 0.001": "Delta_s = 0.002"})
+    m = robustness_margins(spec)
+    assert m.n_samples == 6000
+    for b in (m.uniform_scale_error, m.payload_kg):
+        assert (b.certified_at, b.refused_at) == (0.0, 0.0)
+        assert b.refused_attained > 1.0 and b.evaluations == 1
+
+
+@pytest.mark.slow
+def test_robustness_margins_with_a_q_filter_are_proven_on_the_horizon(tmp_path):
+    """A Q-filter: before, robustness_margins refused (InputError). Now each size's verdict is
+    the finite-horizon lifted bound over its rho range: certified_at is certified by the set
+    verdict (symbol and lifted bound), refused_at refused by a norm that is attained (a
+    Lanczos value at or above 1 - margin, or the symbol's). A short trial (N = 300): about
+    60 s at load 11 on 2 cores, 25 banded Cholesky factorisations."""
+    from rcopt.plant_ilc_bound import lifted_norm_at, with_lifted_bound
+
+    spec = painting_spec(tmp_path, Q20)
+    m = robustness_margins(spec, duration_s=0.3)
+    assert m.n_samples == 300
+    thr = 1.0 - m.margin
+    u = m.uniform_scale_error
+    assert 0.1 < u.certified_at < u.refused_at < m.uniform_scale_error.limit
+    assert u.refused_at - u.certified_at <= 0.02 * u.refused_at * (1 + 1e-12)
+    assert u.refused_attained >= thr
+    for e, expected in ((u.certified_at, True), (u.refused_at, False)):
+        s = _uniform_set(tmp_path, e, Q20)
+        r = with_lifted_bound(s, plant_ilc_analysis(s, scope="uncertainty set"), duration_s=0.3)
+        assert r.certified is expected, e
+        if expected:
+            assert r.lifted.decided and r.lifted.upper < thr
+    # the trial operator is near the threshold at the heaviest plant's rho
+    s = _uniform_set(tmp_path, u.refused_at, Q20)
+    rr = plant_ilc_analysis(s, scope="uncertainty set").rho_range
+    g = {"Kp": 100.0, "Kd": 20.0, "observer_gain": 40.0, "kp": 100.0, "kd": 20.0}
+    assert lifted_norm_at(rr.rho_min, **g, sample_time_s=1e-3, delta=1, n_samples=300,
+                          q_filter_cutoff_hz=20.0) > thr - 0.05
+    p = m.payload_kg
+    assert 0.0 < p.certified_at < p.refused_at and p.refused_attained >= thr
+    # without a Q-filter the margins need no horizon
+    assert robustness_margins(load_problem(PAINTING)).n_samples is None
+
+
+def test_roomy_guided_bisection_gives_a_proven_bracket():
+    """The bracket of the lifted case: certified_at = (1 - tol) refused_at, both proven, the
+    transition between them, whatever the guesses (off by up to 20 %)."""
+    from rcopt.plant_ilc import _bisect_guided
+
+    rng = np.random.default_rng(20261216)
+    for transition, bias in ((0.3137, 0.2), (0.3137, -0.2), (57.3, 0.05), (0.7, 0.0)):
+        proofs: list[float] = []
+
+        def prove(x: float, transition=transition, proofs=proofs) -> bool:
+            proofs.append(x)
+            return x < transition
+
+        noise = iter(rng.uniform(-1.0, 1.0, size=200))
+
+        def guess(x: float, transition=transition, bias=bias, noise=noise) -> bool:
+            return x < transition * (1.0 + bias * next(noise, 0.0))
+
+        limit = 100.0 if transition > 1 else 0.9
+        res, runs = _bisect_guided(guess, prove, limit, 0.02, roomy=True)
+        assert res.certified_at < transition <= res.refused_at
+        assert res.certified_at == pytest.approx(0.98 * res.refused_at, rel=1e-12)
+        assert len(proofs) == len(set(proofs)) and len(proofs) <= 2 * runs
+
+
+@pytest.mark.slow
+def test_q_filtered_margins_on_the_trial_and_the_simulator(tmp_path):
+    """painting + Q 20 Hz on its 6000-sample trial: the margins are proven, a plant just inside
+    the certified uniform error converges in simulation and one well beyond the refused size
+    grows."""
+    m = robustness_margins(painting_spec(tmp_path, Q20))
+    u = m.uniform_scale_error
+    assert m.n_samples == 6000 and u.refused_attained >= 1.0 - m.margin
+    assert 0.3 < u.certified_at < u.refused_at < 0.9
+    inside = 1.0 + 0.95 * u.certified_at  # the heaviest plants set the lowest rho
+    beyond = 1.0 + min(1.5 * u.refused_at, 0.89)
+    rms = simulate(painting_spec(tmp_path, Q20, heavy(inside), name="in.toml"), iterations=150,
+                   progress=False).rms_rad
+    assert rms[-1] < 0.05 * rms[0] and rms[-20:].max() <= rms[-20:].min() * (1 + 1e-3)
+    try:
+        rms = simulate(painting_spec(tmp_path, Q20, heavy(beyond), name="out.toml"),
+                       iterations=150, progress=False).rms_rad
+    except DivergenceError as err:
+        rms = err.result.rms_rad
+    assert rms[-1] > rms[-21] * 1.01  # still growing at the end
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("reps, certified", [
     ((), True),
