@@ -68,7 +68,13 @@ holds for every rho between (affine in rho), so for every configuration of the b
 **5. Learning.** Per mode the learning loop is :mod:`rcopt.plant_ilc`'s, so the proven
 :func:`rcopt.plant_ilc.symbol_bound` over the proven rho range bounds the learning symbol of
 every mode at every configuration of the box; with no Q-filter and ``delta`` in {0, 1} it bounds
-the finite-horizon operator.
+the finite-horizon operator. With a Q-filter or ``delta >= 2`` it does not (the horizon's end
+rows): where the symbol is below ``1 - margin`` and the rho range is proven,
+:func:`rcopt.plant_ilc_bound.lifted_plant_bound` proves the trial's lifted operator
+``Q (I - S_Delta H_rho)`` below it over the same range. The mode split holds for n joints with
+the same gains on every joint (the ``M_n``-orthonormal eigenvectors of ``M_p^-1 M_n`` decouple
+the lifted n-joint operator into one lifted mode operator per rho), so that bound covers every
+mode at every configuration of the box.
 
 Not covered (the certificate says so): observer B, different gains per joint, the torque-form
 law, the ISS-gain LMIs, the set ``[uncertainty]`` for URDF arms, and the change of the
@@ -1218,7 +1224,9 @@ def certify_urdf_problem(
         Relative gap aimed at between a proven bound and the attained extreme (widened in the
         steps of :data:`WIDENING` while the budget allows).
     setup : rcopt.trial.TrialSetup, optional
-        Not used: the symbol bound covers every horizon.
+        The trial whose horizon (N = T / h) the finite-horizon lifted bound covers, with a
+        Q-filter or delta >= 2 (default the file's duration); without either the symbol bound
+        covers every horizon and ``setup`` is not used.
     box : JointBox, optional
         The box to cover instead of the URDF's (:func:`task_joint_box`); the scope then says
         which box it is, with its ranges: "<scope>, over the task's joint box (...) [ranges]".
@@ -1289,22 +1297,48 @@ def certify_urdf_problem(
     )
     timings["learning"] = bound.elapsed_s
     finite = qf is None and delta in (0, 1)
-    below = bound.stable and bound.upper < 1.0 - LEARNING_MARGIN
+    thr = 1.0 - LEARNING_MARGIN
+    below = bound.stable and bound.upper < thr
     where = (f"sup |Q(1 - z^delta H_rho)| <= {bound.upper:.6f} (attained {bound.lower:.6f} at "
              f"{bound.omega_rad_s:.4g} rad/s, rho = {bound.rho:.4f}) over rho in "
              f"[{rr.rho_min:.4f}, {rr.rho_max:.4f}]")
+    cause = "a Q-filter" if qf is not None else f"delta = {delta}"
+    lifted = None
+    if below and not finite and rr.proven:
+        # a Q-filter or delta >= 2: the symbol covers the bi-infinite operator only; the
+        # finite-horizon lifted bound over the proven rho range decides (computed only here:
+        # a symbol above the threshold, or a range not proven, is refused without it)
+        from rcopt.plant_ilc_bound import lifted_plant_bound
+
+        n = int(round((spec.duration_s if setup is None else setup.duration_s) / h))
+        lifted = lifted_plant_bound(
+            **gains, sample_time_s=h, delta=delta, n_samples=n, rho_min=rr.rho_min,
+            rho_max=rr.rho_max, q_filter_cutoff_hz=qf, decide_at=thr)
+        timings["learning_lifted"] = lifted.elapsed_s
     if not bound.stable:
         verdict, lreason = "not certified", f"the sampled loop is not stable for every rho; {where}"
     elif below and finite:
-        verdict, lreason = "monotone", f"{where} < 1 - margin = {1 - LEARNING_MARGIN:g}"
+        verdict, lreason = "monotone", f"{where} < 1 - margin = {thr:g}"
+    elif lifted is not None and lifted.decided:
+        verdict = "monotone"
+        lreason = (f"sup_rho ||Q(I - S_Delta H_rho)||_2 <= {lifted.upper:.6f} on the trial's "
+                   f"{lifted.n_samples} samples (proven finite-horizon bound over rho in "
+                   f"[{rr.rho_min:.4f}, {rr.rho_max:.4f}], {len(lifted.cells)} grid cell"
+                   f"{'s' if len(lifted.cells) > 1 else ''}; attained {lifted.lower:.6f} at "
+                   f"rho = {lifted.rho:.4f}) < 1 - margin = {thr:g}; with {cause} the symbol "
+                   f"bound alone covers the bi-infinite operator only; symbol: {where}")
+    elif lifted is not None:
+        verdict = "not certified"
+        lreason = (f"with {cause} the finite-horizon lifted bound does not prove monotone "
+                   f"learning: {lifted.reason}; symbol: {where}")
     elif below:
         verdict = "monotone (long-horizon symbol only)"
-        lreason = (f"{where} < 1 - margin = {1 - LEARNING_MARGIN:g}, but with "
-                   + ("a Q-filter" if qf is not None else f"delta = {delta}")
-                   + " the bound covers the bi-infinite operator, not the horizon's end rows")
+        lreason = (f"{where} < 1 - margin = {thr:g}, but with {cause} the bound covers the "
+                   "bi-infinite operator, not the horizon's end rows (the finite-horizon "
+                   "lifted bound needs a proven rho range)")
     else:
-        verdict, lreason = "not certified", f"{where} >= 1 - margin = {1 - LEARNING_MARGIN:g}"
-    lcert = below and finite and rr.proven
+        verdict, lreason = "not certified", f"{where} >= 1 - margin = {thr:g}"
+    lcert = below and (finite or (lifted is not None and lifted.decided)) and rr.proven
     attained_note = ""
     if not rr.proven:
         # would a tighter proof of the range help? the symbol over the range actually attained
@@ -1332,13 +1366,15 @@ def certify_urdf_problem(
 
     learning = {"verdict": verdict, "certified": lcert, "reason": lreason,
                 "attained_range": attained_note,
-                "finite_horizon": finite, "bound": dataclasses.asdict(bound)}
+                "finite_horizon": finite, "bound": dataclasses.asdict(bound),
+                "lifted": None if lifted is None else dataclasses.asdict(lifted)}
     what = "nominal model" if scope == "nominal" else "plant of the file"
     box_words = ("over the URDF's joint box" if box is None else "over the task's joint box"
                  ) + ", configuration frozen"
     coverage = (
-        ("learning law", f"{what} {box_words} (proven symbol bound per mode of M_p^-1 M_n)"
-         if lcert else f"not certified for the {what}"),
+        ("learning law", f"{what} {box_words} (proven symbol bound per mode of M_p^-1 M_n"
+         + ("" if lifted is None else ", and of its lifted operator on the trial's horizon")
+         + ")" if lcert else f"not certified for the {what}"),
         ("decay LMI", f"{what} {box_words} (one mode Lyapunov matrix, V = sum P_ab x_a^T "
          "M_n(q) x_b)" if dec.certified and rr.proven else f"not certified for the {what}"),
         ("ISS-gain LMIs", "not covered for URDF arms"),

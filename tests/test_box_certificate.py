@@ -263,16 +263,43 @@ def test_certificate_json_is_rechecked_from_its_own_numbers(tmp_path):
     # without a Q-filter and delta = 1 the symbol bound is a finite-horizon proof
     assert data["learning"]["verdict"] == "monotone" and data["learning"]["finite_horizon"]
     assert data["certified"] and data["verdict"].startswith("CERTIFIED for the nominal model")
-    # with a Q-filter: below 1, but not a finite-horizon proof
-    import dataclasses
+    assert data["learning"]["lifted"] is None  # the symbol decides: no lifted bound computed
 
+
+def test_q_filtered_urdf_arm_is_certified_by_the_lifted_bound():
+    """With a Q-filter the symbol bound covers the bi-infinite operator only (before: NOT
+    CERTIFIED, "long-horizon symbol only"); the finite-horizon lifted bound over the proven rho
+    range (rho = 1, nominal) decides, on the trial's N samples, and the bound lies above the
+    dense norm of the lifted mode operator (N = 600, a short trial: fast)."""
+    import dataclasses
+    import json
+
+    from rcopt.certificate import LEARNING_ACCURACY, LEARNING_MARGIN, SCOPE_NAMES
+    from rcopt.plant_ilc import lifted_mode_matrix, mode_loop
+
+    spec = load_problem(problems_dir() / "ur5_painting.toml")
     filtered = dataclasses.replace(spec, ilc=dataclasses.replace(spec.ilc,
                                                                  q_filter_cutoff_hz=20.0))
+
+    class Short:  # a trial of 0.6 s: the horizon the lifted bound covers
+        duration_s = 0.6
+
     cert = certify_urdf_problem(filtered, scope="nominal", scope_name=SCOPE_NAMES["nominal"],
-                                margin=LEARNING_MARGIN, accuracy=LEARNING_ACCURACY)
-    assert cert.learning["verdict"] == "monotone (long-horizon symbol only)"
-    assert not cert.certified
-    assert cert.verdict_line().startswith("NOT CERTIFIED for the nominal model")
+                                margin=LEARNING_MARGIN, accuracy=LEARNING_ACCURACY,
+                                setup=Short())
+    le = cert.learning
+    assert le["verdict"] == "monotone" and le["certified"] and not le["finite_horizon"]
+    lb = le["lifted"]
+    assert lb["decided"] and lb["n_samples"] == 600 and lb["upper"] < 1.0 - LEARNING_MARGIN
+    assert (lb["rho_min"], lb["rho_max"]) == (cert.rho.rho_min, cert.rho.rho_max) == (1.0, 1.0)
+    g = cert.parameters["gains"]
+    dense = float(np.linalg.norm(lifted_mode_matrix(
+        mode_loop(1.0, **g, sample_time_s=1e-3), 600, delta=1, q_filter_cutoff_hz=20.0), 2))
+    assert lb["lower"] <= dense * (1 + 1e-9) and dense <= lb["upper"]
+    assert cert.certified and cert.verdict_line().startswith("CERTIFIED for the nominal model")
+    assert "lifted operator on the trial's horizon" in dict(cert.coverage)["learning law"]
+    data = json.loads(cert.files()["certificate.json"])
+    assert data["learning"]["lifted"]["upper"] == lb["upper"]
 
 
 @pytest.mark.slow
