@@ -930,10 +930,11 @@ def certify_problem(
     elif not pdec.certified:
         reasons.append(f"decay LMI for the plant of the file: {pdec.reason}")
     rob = None
-    if robustness and pil.analysed and pil.finite_horizon:
+    if robustness and pil.analysed:  # a Q-filter or delta >= 2: on the trial's horizon
         from rcopt.plant_ilc import robustness_margins
 
-        rob = robustness_margins(spec, margin=LEARNING_MARGIN, accuracy=LEARNING_ACCURACY)
+        rob = robustness_margins(spec, margin=LEARNING_MARGIN, accuracy=LEARNING_ACCURACY,
+                                 duration_s=None if setup is None else setup.duration_s)
         report.timings_s["robustness"] = rob.elapsed_s
     return dataclasses.replace(
         report, coverage=coverage, plant_ilc=pil, plant_decay=pdec, plant_gain=pgain,
