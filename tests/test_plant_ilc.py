@@ -436,13 +436,14 @@ def test_q_filtered_margins_on_the_trial_and_the_simulator(tmp_path):
     beyond = 1.0 + min(1.5 * u.refused_at, 0.89)
     rms = simulate(painting_spec(tmp_path, Q20, heavy(inside), name="in.toml"), iterations=150,
                    progress=False).rms_rad
-    assert rms[-1] < 0.05 * rms[0] and rms[-20:].max() <= rms[-20:].min() * (1 + 1e-3)
+    # measured at plant x1.53: 3.9e-3 to 7.6e-5 rad, still falling over the last 20 trials
+    assert rms[-1] < 0.05 * rms[0] and rms[-1] <= rms[-21] and float(np.max(rms)) == rms[0]
     try:
         rms = simulate(painting_spec(tmp_path, Q20, heavy(beyond), name="out.toml"),
                        iterations=150, progress=False).rms_rad
     except DivergenceError as err:
         rms = err.result.rms_rad
-    assert rms[-1] > rms[-21] * 1.01  # still growing at the end
+    assert rms[-1] > rms[-21] * 1.01  # still growing at the end (x1.85: 0.16 to 0.62 rad)
 
 
 @pytest.mark.slow
