@@ -45,8 +45,9 @@ from rcopt._json import json_ready
 from rcopt._output import atomic_output_dir, check_output_dir
 from rcopt.errors import InputError, ProblemFileError
 from rcopt.ilc_convergence import IlcAnalysis, IlcAnalysisSettings, ilc_convergence
-from rcopt.plant_ilc import PlantIlcAnalysis, RobustnessMargins
+from rcopt.plant_ilc import PlantIlcAnalysis
 from rcopt.plant_lmi import PlantDecayCertificate, PlantGainCertificate
+from rcopt.plant_margins import RobustnessMargins
 from rcopt.stability import (
     ErrorSystem,
     LmiCertificate,
@@ -765,7 +766,7 @@ def certify_problem(
     ilc_settings : IlcAnalysisSettings, optional
         Default: ``IlcAnalysisSettings()``.
     robustness : bool
-        Also compute :func:`rcopt.plant_ilc.robustness_margins` (about 1.5 s): the largest
+        Also compute :func:`rcopt.plant_margins.robustness_margins` (about 1.5 s): the largest
         uniform mass error and payload for which learning stays monotone.
     setup : rcopt.trial.TrialSetup, optional
         The trial whose horizon the ILC analysis covers (N = T / h of
@@ -931,7 +932,7 @@ def certify_problem(
         reasons.append(f"decay LMI for the plant of the file: {pdec.reason}")
     rob = None
     if robustness and pil.analysed:  # a Q-filter or delta >= 2: on the trial's horizon
-        from rcopt.plant_ilc import robustness_margins
+        from rcopt.plant_margins import robustness_margins
 
         rob = robustness_margins(spec, margin=LEARNING_MARGIN, accuracy=LEARNING_ACCURACY,
                                  duration_s=None if setup is None else setup.duration_s)

@@ -24,8 +24,8 @@ LAYER_MODULES = {
     "methods": [
         "problem", "arms", "ik", "scenario", "path", "trajectory", "observer", "controller",
         "ilc_convergence", "learning", "trial", "simulation", "sampled_loop", "plant_ilc",
-        "plant_ilc_bound", "stability", "plant_lmi", "set_lmi", "box_certificate", "certificate",
-        "codegen",
+        "plant_ilc_bound", "plant_margins", "stability", "plant_lmi", "set_lmi", "box_certificate",
+        "certificate", "codegen",
     ],
     "composition": [
         "preflight", "law_comparison", "pipeline", "report_figures", "report", "sweep",

@@ -2,7 +2,7 @@
 
 tests/reference/painting_certificate.json holds the numbers as computed before the SDP
 solution cache (:func:`rcopt.stability._cached_solve`) and the guided bisection of the
-robustness margins (:func:`rcopt.plant_ilc._bisect_guided`): the speed-ups must not move them
+robustness margins (:func:`rcopt.plant_margins._bisect_guided`): the speed-ups must not move them
 (1e-9 relative), with an empty cache (cold) and a filled one (warm)."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import pytest
 
 from rcopt.certificate import LEARNING_ACCURACY, LEARNING_MARGIN, certify_problem
 from rcopt.pipeline import _stability_message
-from rcopt.plant_ilc import BisectionResult, _bisect, _bisect_guided, robustness_margins
+from rcopt.plant_margins import BisectionResult, _bisect, _bisect_guided, robustness_margins
 from rcopt.problem import load_problem, resolve_task
 
 REFERENCE = json.loads(

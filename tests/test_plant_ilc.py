@@ -37,10 +37,10 @@ from rcopt.plant_ilc import (
     mode_symbol,
     plant_ilc_analysis,
     rk4_discretise,
-    robustness_margins,
     symbol_bound,
     uncertainty_vertices,
 )
+from rcopt.plant_margins import robustness_margins
 from rcopt.problem import load_problem, rk4_real_axis_limit
 from rcopt.simulation import ClosedLoopRollout, simulate
 
@@ -401,7 +401,7 @@ def test_robustness_margins_with_a_q_filter_are_proven_on_the_horizon(tmp_path):
 def test_roomy_guided_bisection_gives_a_proven_bracket():
     """The bracket of the lifted case: certified_at = (1 - tol) refused_at, both proven, the
     transition between them, whatever the guesses (off by up to 20 %)."""
-    from rcopt.plant_ilc import _bisect_guided
+    from rcopt.plant_margins import _bisect_guided
 
     rng = np.random.default_rng(20261216)
     for transition, bias in ((0.3137, 0.2), (0.3137, -0.2), (57.3, 0.05), (0.7, 0.0)):
