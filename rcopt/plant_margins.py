@@ -384,6 +384,14 @@ def robustness_margins(
     ------
     InputError
         If the loop is not covered by the analysis (see :func:`plant_ilc_analysis`).
+
+    Examples
+    --------
+    >>> from rcopt.problem import load_problem, problems_dir
+    >>> m = robustness_margins(load_problem(problems_dir() / "painting.toml"))
+    >>> u = m.uniform_scale_error
+    >>> bool(0.2 < u.certified_at < u.refused_at < 0.25), m.n_samples is None
+    (True, True)
     """
     t0 = time.perf_counter()
     gains, why = _loop_gains(spec)
