@@ -394,6 +394,9 @@ class StabilityReport:
                 f"%, payload <= {rb.payload_kg.certified_at:.3g} kg",
                 "monotone learning proven for every plant within these",
             ])
+        if self.margins.get("robustness_not_computed"):
+            rows.append(["robustness of learning", "-", "-",
+                         self.margins["robustness_not_computed"]])
         om = self.margins.get("observer_integrator")
         if om:
             rows.append(["observer vs integrator", "-", f"K h = {om['gain_times_h']:.4g}",
@@ -477,6 +480,9 @@ class StabilityReport:
                 f"error up to {100 * rb.uniform_scale_error.certified_at:.1f} % and any tip "
                 f"payload up to {rb.payload_kg.certified_at:.3g} kg"
             )
+        if self.margins.get("robustness_not_computed"):
+            lines.append(f"  {'robustness of learning':<30} "
+                         f"{self.margins['robustness_not_computed']}")
         obs = self.margins.get("observer_integrator")
         if obs:
             lines.append(f"  {'observer vs integrator':<30} {obs['text']}")
@@ -788,6 +794,14 @@ def _parameters(spec: ProblemSpec) -> dict[str, Any]:
     }
 
 
+#: Why ``rcopt design`` gives no robustness margins for a Q-filter or delta >= 2 design.
+ROBUSTNESS_NOT_COMPUTED = (
+    "not computed by rcopt design for a Q-filter or delta >= 2 design: each size needs the "
+    "finite-horizon lifted bound over a wide rho range (minutes); rcopt verify --robustness "
+    "computes them"
+)
+
+
 def _observer_margin(spec: ProblemSpec) -> dict[str, Any]:
     """How far observer A's pole K h is from RK4's real-axis limit (the smallest margin)."""
     from rcopt.problem import rk4_real_axis_limit
@@ -871,6 +885,7 @@ def certify_problem(
     lmi_settings: LmiSettings | None = None,
     ilc_settings: IlcAnalysisSettings | None = None,
     robustness: bool = False,
+    robustness_lifted: bool = True,
     setup: TrialSetup | None = None,
     figure: bool = False,
 ) -> StabilityReport:
@@ -920,6 +935,12 @@ def certify_problem(
     robustness : bool
         Also compute :func:`rcopt.plant_margins.robustness_margins` (about 1.5 s): the largest
         uniform mass error and payload for which learning stays monotone.
+    robustness_lifted : bool
+        With ``robustness``, also compute the margins of a design whose verdict rests on the
+        finite-horizon lifted bound (a Q-filter or delta >= 2): each size then needs
+        :func:`rcopt.plant_ilc_bound.lifted_plant_bound` over a wide rho range, minutes
+        instead of seconds. False (``rcopt design``) skips them and says so in
+        ``margins["robustness_not_computed"]``; ``rcopt verify --robustness`` computes them.
     setup : rcopt.trial.TrialSetup, optional
         The trial whose horizon the ILC analysis covers (N = T / h of
         :func:`rcopt.trial.trial_setup`: with ``[design].free_duration`` the designed
@@ -987,7 +1008,8 @@ def certify_problem(
     _import_for_threads()
     with _Beside() as beside:
         return _certify_beside(spec, scope, lmi, system, t_sys, beside, ilc_settings=ilc_settings,
-                               robustness=robustness, setup=setup, figure=figure)
+                               robustness=robustness, robustness_lifted=robustness_lifted,
+                               setup=setup, figure=figure)
 
 
 def _import_for_threads() -> None:
@@ -1066,7 +1088,7 @@ def prepare_certificate(spec: ProblemSpec, *, scope: str = "plant") -> float:
 def _certify_beside(
     spec: ProblemSpec, scope: str, lmi: LmiSettings, system: ErrorSystem, t_sys: float,
     beside: _Beside, *, ilc_settings: IlcAnalysisSettings | None, robustness: bool,
-    setup: TrialSetup | None, figure: bool,
+    robustness_lifted: bool, setup: TrialSetup | None, figure: bool,
 ) -> StabilityReport:
     """:func:`certify_problem` once the error system is built: the LMIs in ``beside``'s
     threads (started first, the longest solve, the plant's gain LMI, among them), the
@@ -1191,7 +1213,10 @@ def _certify_beside(
     elif not pdec.certified:
         reasons.append(f"decay LMI for the plant of the file: {pdec.reason}")
     rob = None
-    if robustness and pil.analysed:  # a Q-filter or delta >= 2: on the trial's horizon
+    lifted = pil.analysed and (pil.q_filter_cutoff_hz is not None or pil.delta >= 2)
+    if robustness and lifted and not robustness_lifted:
+        margins["robustness_not_computed"] = ROBUSTNESS_NOT_COMPUTED
+    elif robustness and pil.analysed:  # a Q-filter or delta >= 2: on the trial's horizon
         from rcopt.plant_margins import robustness_margins
 
         rob = robustness_margins(spec, margin=LEARNING_MARGIN, accuracy=LEARNING_ACCURACY,

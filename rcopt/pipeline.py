@@ -735,7 +735,9 @@ def _certify(
                 box = dataclasses.replace(box, certified=False, reasons=(
                     *box.reasons, f"[ilc].law = {spec.ilc.law!r}: " + "; ".join(cond.lines())))
         return box, ""
-    report = certify_problem(spec, setup=setup, scope=scope, robustness=robustness)
+    # the margins of a lifted-bound design take minutes: rcopt verify --robustness has them
+    report = certify_problem(spec, setup=setup, scope=scope, robustness=robustness,
+                             robustness_lifted=False)
     return certify_law(report, spec, setup=setup), ""  # the law that runs decides
 
 
@@ -870,7 +872,9 @@ def design(
     scope : {"plant", "nominal", "set"}
         What the certificate covers (:func:`rcopt.certificate.certify_problem`).
     robustness : bool
-        Also compute the learning law's robustness margins (about 1.5 s; ``rcopt design`` does).
+        Also compute the learning law's robustness margins (about 1.5 s; ``rcopt design`` does);
+        not for a Q-filter or delta >= 2 design, whose margins need the lifted bound (minutes:
+        ``rcopt verify --robustness``); the report says so.
     laws : sequence of str, optional
         Also run these learning laws on the best method's trials and compare them
         (:func:`rcopt.law_comparison.compare_laws`, :attr:`DesignResult.laws`); the run of

@@ -618,6 +618,24 @@ def test_robustness_margins_reach_the_certificate_and_the_report_rows():
     assert f"{100 * rb.uniform_scale_error.certified_at:.1f} %" in row[2]
 
 
+def test_design_skips_the_lifted_margins_and_says_so(tmp_path):
+    """rcopt design's certificate (robustness_lifted=False) gives no margins for a delta >= 2
+    design, whose sizes can need the lifted bound (minutes), and says why in its rows,
+    summary and certificate.json; rcopt verify --robustness (the default True) computes them."""
+    spec = painting_spec(tmp_path, {"Delta_s = 0.001": "Delta_s = 0.002"})
+    skipped = cert.certify_problem(spec, robustness=True, robustness_lifted=False)
+    assert skipped.robustness is None
+    why = skipped.margins["robustness_not_computed"]
+    assert "rcopt verify --robustness" in why
+    (row,) = [r for r in skipped.plant_rows() if r[0] == "robustness of learning"]
+    assert row[3] == why and why in skipped.summary()
+    d = cert.certificate_dict(skipped)
+    assert d["margins"]["robustness_not_computed"] == why
+    jsonschema.validate(d, CERTIFICATE_SCHEMA)
+    full = cert.certify_problem(spec, robustness=True)
+    assert full.robustness is not None and "robustness_not_computed" not in full.margins
+
+
 # --------------------------------------------------------------------------------------------
 # Speed without a change of number (issue 14): threads, parts computed ahead, the quick
 # reference, the figure drawn while the LMIs are solved
