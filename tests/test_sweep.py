@@ -444,6 +444,45 @@ def test_killed_worker_study_completes(tmp_path):
     assert json.loads((res.out / "study.json").read_text())["status"] == "complete"
 
 
+def test_worst_case_search_shows_progress(tmp_path, capsys):
+    """The search's evaluations report progress as the samples do (they can be most of a run)."""
+    import types
+
+    from rcopt.sweep import _study
+    from rcopt.sweep._space import dimensions, require_set, unit_samples
+
+    spec = load_problem(_small(tmp_path))
+    dims, fixed = dimensions(spec)
+    unit = unit_samples(len(dims), 3, 3)
+
+    class Runner:
+        task = types.SimpleNamespace(iterations=2)
+        n_workers = 2
+
+        def run(self, kind, items, batch, extra, on_done):
+            rows = [{"id": k, **v, **extra(k), "rms_rad": [0.2, 0.1], "diverged_at": 0}
+                    for k, v in items]
+            on_done(len(rows))
+            return rows
+
+    folder = types.SimpleNamespace(rows=lambda kind: [])
+    samples = [_study._to_result({"id": k, **dict(zip([d.name for d in dims], u, strict=True)),
+                                  "rms_rad": [0.2, 0.1 * (k + 1)], "diverged_at": 0},
+                                 [d.name for d in dims], 2) for k, u in enumerate(unit)]
+    settings = SweepSettings(samples=3, iterations=2, worst_starts=1, search_rounds=2,
+                             progress=True)
+    rows = _study._search(samples, dims, fixed, unit, folder, Runner(), settings, require_set(spec))
+    err = capsys.readouterr().err.splitlines()
+    total = 2 * 2 * len(dims)
+    assert rows and err and all(f"/{total} search evaluations (at most)" in x for x in err)
+    assert err[0].startswith(f"sweep: {2 * len(dims)}/{total} ")
+    # quiet when progress is off
+    _study._search(samples, dims, fixed, unit, folder, Runner(),
+                   SweepSettings(samples=3, iterations=2, worst_starts=1, search_rounds=2,
+                                 progress=False), require_set(spec))
+    assert capsys.readouterr().err == ""
+
+
 @pytest.mark.slow
 def test_ctrl_c_leaves_a_consistent_folder(tmp_path):
     """SIGINT to `rcopt sweep` mid-study: no half part, state 'interrupted', a rerun finishes."""

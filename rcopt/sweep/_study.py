@@ -391,6 +391,10 @@ def _search(
     used: list[dict[str, Any]] = []
     n_trials = runner.task.iterations
     names = [d.name for d in dims]
+    # at most 2 d new points a round from each start (fewer: cached, clipped or stopped early)
+    bar = _Progress(settings.worst_starts * settings.search_rounds * 2 * len(dims), 0,
+                    settings.progress, what="search evaluations (at most)")
+    counted = [0]
 
     def values_of(u: np.ndarray) -> dict[str, float]:
         v = to_values(u, dims, distribution=u_set.distribution, sigmas=u_set.normal_sigmas)[0]
@@ -406,8 +410,9 @@ def _search(
             rows = runner.run(
                 "search", todo, max(1, math.ceil(len(todo) / runner.n_workers)),
                 lambda sid: {f"u_{j}": float(units[sid][j]) for j in range(len(dims))},
-                lambda d: None,
+                lambda d: bar.update(counted[0] + d),
             )
+            counted[0] += len(rows)
             for r in rows:
                 have[r["id"]] = r
         out = []
@@ -418,7 +423,23 @@ def _search(
 
     ranked = sorted(range(len(samples)), key=lambda k: (-samples[k].score, k))
     starts = [k for k in ranked if not samples[k].diverged][: settings.worst_starts]
-    d = len(dims)
+    try:
+        _pattern_search(starts, samples, unit, settings, len(dims), evaluate)
+    finally:
+        if counted[0]:
+            bar.close()
+    # one row per point, in the order first used
+    seen: dict[Any, dict[str, Any]] = {}
+    for r in used:
+        seen.setdefault(r["id"], r)
+    return list(seen.values())
+
+
+def _pattern_search(
+    starts: Sequence[int], samples: Sequence[SampleResult], unit: np.ndarray,
+    settings: SweepSettings, d: int, evaluate: Callable[[Iterable[np.ndarray]], list[SampleResult]],
+) -> None:
+    """The compass search's rounds from each start (see run_sweep); ``evaluate`` records."""
     for k in starts:
         centre, best = unit[k].copy(), samples[k].score
         step = settings.search_step
@@ -437,8 +458,3 @@ def _search(
                     break  # a divergent plant: nothing is worse
             else:
                 step *= 0.5
-    # one row per point, in the order first used
-    seen: dict[Any, dict[str, Any]] = {}
-    for r in used:
-        seen.setdefault(r["id"], r)
-    return list(seen.values())
