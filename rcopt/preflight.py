@@ -9,7 +9,8 @@ valid is never refused later for a reason known at load time.
 
 Each check runs the same code the command runs (the inverse kinematics and interpolation of the
 reference without the NLP, the certificate's joint count, the generated controller's observer
-step), so the two cannot drift apart.
+step, the design's check of its velocity and acceleration limits before IPOPT), so the two cannot
+drift apart.
 """
 
 from __future__ import annotations
@@ -76,6 +77,29 @@ def _reference(spec: ProblemSpec) -> str | None:
     return None
 
 
+def _design_limits(spec: ProblemSpec) -> str | None:
+    """The necessary conditions of ``[design.limits]`` that ``rcopt design`` checks before IPOPT
+    (a joint's move between the path's fixed instants against its velocity and acceleration
+    limits), on the knot layouts it starts from."""
+    lim = spec.design.limits
+    if spec.path is None or (lim.velocity_rad_s is None and lim.acceleration_rad_s2 is None):
+        return None
+    from rcopt.trajectory import _check_limits_feasible, _initial_points, knot_layout
+
+    placement = spec.trajectory.placement
+    for place in ("nonuniform", "uniform") if placement == "optimized" else (placement,):
+        try:
+            layout = knot_layout(spec.path, spec.trajectory.control_points, place)
+            _, q0 = _initial_points(spec, layout)
+        except RcoptError:
+            return None  # an unreachable path: reported by the reference check
+        try:
+            _check_limits_feasible(spec, layout, q0)
+        except RcoptError as err:
+            return str(err)
+    return None
+
+
 def _codegen_controller(spec: ProblemSpec) -> str | None:
     """The generated controller's own checks (the observer step's stability at h), on the
     reference ``rcopt codegen`` uses."""
@@ -130,6 +154,7 @@ _CHECKS: tuple[tuple[Callable[[ProblemSpec], str | None], tuple[str, ...], bool]
     (_certified_joints, ("verify", "design"), False),
     (_codegen_controller, ("codegen",), False),
     (_design_settings, ("design",), False),
+    (_design_limits, ("design",), True),
 )
 
 
