@@ -1316,12 +1316,24 @@ def simulate(
                     if np.isfinite(rms)
                     else f"RMS error is {rms} (the simulation blew up; first trial: {rms1:.3g} rad)"
                 )
-                error = DivergenceError(
-                    f"{spec.source}: the learning iteration diverged at trial {i} of {n_trials}: "
-                    f"{what}; learning gains: {law.describe_gains()}. Hint: lower kp/kd, use "
-                    "Delta = one sample, or set [ilc].q_filter_cutoff_hz (docs/formulation.md §3).",
-                    trial=i,
-                )
+                if i == 1:
+                    # no learning update has run yet: the feedback loop itself blew up
+                    message = (
+                        f"{spec.source}: the first trial blew up, before any learning update: "
+                        f"RMS error is {rms}; the learning law is not the cause (its input is "
+                        "still the initial one). Hint: the feedback loop is unstable at this "
+                        f"sample time: check [controller].Kp = {list(spec.controller.Kp)} and "
+                        f"Kd = {list(spec.controller.Kd)}, [observer] (gain, form) and "
+                        f"[simulation].sample_time_s = {h:g} s (a smaller one, or lower gains)."
+                    )
+                else:
+                    message = (
+                        f"{spec.source}: the learning iteration diverged at trial {i} of "
+                        f"{n_trials}: {what}; learning gains: {law.describe_gains()}. Hint: "
+                        "lower kp/kd, use Delta = one sample, or set [ilc].q_filter_cutoff_hz "
+                        "(docs/formulation.md §3)."
+                    )
+                error = DivergenceError(message, trial=i)
                 error.result = finish(i)  # type: ignore[attr-defined]
                 raise error
             bar.update(i, rms)

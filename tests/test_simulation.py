@@ -429,6 +429,20 @@ def test_diverging_gain_stops_early_naming_trial_and_gain(ref_spec):
     )
 
 
+def test_first_trial_blowing_up_points_at_the_feedback_not_the_learning(ref_spec):
+    """Kd h = 50 is far outside RK4's region: trial 1 blows up before any learning update."""
+    spec = short_spec(ref_spec, 0.05)
+    spec = dataclasses.replace(spec, controller=dataclasses.replace(spec.controller,
+                                                                    Kd=(5e4, 5e4)))
+    with pytest.raises(DivergenceError) as info:
+        simulate(spec, iterations=3, progress=False)
+    msg = str(info.value)
+    assert info.value.trial == 1 and info.value.result.n_trials == 1
+    assert "before any learning update" in msg and "lower kp/kd" not in msg
+    assert "[controller].Kp" in msg and "Kd = [50000.0, 50000.0]" in msg
+    assert "[observer]" in msg and "[simulation].sample_time_s = 0.001 s" in msg
+
+
 def test_non_integer_step_count_is_rejected(ref_spec):
     spec = dataclasses.replace(
         ref_spec, simulation=dataclasses.replace(ref_spec.simulation, sample_time_s=0.0007)
