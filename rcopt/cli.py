@@ -29,6 +29,7 @@ import argparse
 import os
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -602,6 +603,25 @@ def _say(line: str) -> None:
         pass
 
 
+def _warning_line(command: str, default: Callable[..., None]) -> Callable[..., None]:
+    """``warnings.showwarning`` for the CLI: rcopt's own warnings as one line,
+    ``rcopt <command>: warning: <message>`` (the ``rcopt.module:`` prefix dropped; no source
+    file and line: the message says what to do), anything else as Python shows it."""
+    own = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
+    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001, ANN202
+        if not os.path.abspath(str(filename)).startswith(own):
+            return default(message, category, filename, lineno, file, line)
+        text = " ".join(str(message).split())
+        head, sep, rest = text.partition(": ")
+        if sep and (head == "rcopt" or head.startswith("rcopt.")) and " " not in head:
+            text = rest
+        _say(f"rcopt {command}: warning: {text}")
+        return None
+
+    return show
+
+
 def _silence_stdout() -> None:
     """After a broken pipe (``rcopt check ... | head -1``), let the exit flush nowhere."""
     try:
@@ -622,7 +642,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     stderr = sys.stderr
     sys.stderr = _InterruptWarningFilter(stderr)
     try:
-        return _run(args)
+        with warnings.catch_warnings():
+            if not args.debug:
+                warnings.showwarning = _warning_line(args.command, warnings.showwarning)
+            return _run(args)
     finally:
         sys.stderr.close_filter()
         sys.stderr = stderr

@@ -263,6 +263,23 @@ def test_no_compiler_falls_back_to_vm_with_one_warning(ref_spec, monkeypatch):
         simulate(spec, iterations=1, progress=False, backend="compiled")
 
 
+def test_cli_shows_the_no_compiler_warning_as_one_rcopt_line(tmp_path, monkeypatch, capsys):
+    from rcopt.cli import main
+
+    task = _variant_toml(tmp_path, "ok")
+    monkeypatch.setattr(_native, "find_compiler", lambda: None)
+    monkeypatch.setattr(sim, "_VM_WARNED", False)
+    assert main(["simulate", "--task", str(task), "--iterations", "1", "--out",
+                 str(tmp_path / "run")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    warned = [x for x in err if "virtual machine" in x]
+    assert warned == [
+        "rcopt simulate: warning: no C compiler was found; the rollout runs on CasADi's virtual "
+        "machine, about 10-100x slower than compiled. Install gcc or set $CC."
+    ]
+    assert not [x for x in err if "RuntimeWarning" in x or "simulation.py" in x]
+
+
 def test_compiled_rollout_is_cached_by_content_hash(ref_spec, tmp_path, monkeypatch):
     if _native.find_compiler() is None:
         pytest.skip("no C compiler")
