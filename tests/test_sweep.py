@@ -483,6 +483,69 @@ def test_worst_case_search_shows_progress(tmp_path, capsys):
     assert capsys.readouterr().err == ""
 
 
+def test_local_cluster_starts_with_ctrl_c_ignored_and_a_worker_preload(monkeypatch):
+    """The workers inherit SIGINT ignored at their start; the preload covers restarts."""
+    import dask.distributed
+
+    from rcopt.sweep import _study
+    from rcopt.sweep._worker_setup import dask_setup
+
+    seen = {}
+
+    class Cluster:
+        def __init__(self, **kw):
+            seen["during"], seen["kw"] = signal.getsignal(signal.SIGINT), kw
+
+        def close(self):
+            seen["closed"] = True
+
+    monkeypatch.setattr(dask.distributed, "LocalCluster", Cluster)
+    monkeypatch.setattr(dask.distributed, "Client", lambda cluster: ("client", cluster))
+
+    def handler(signum, frame):  # pragma: no cover - not called
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        client, cluster, n = _study._client(SweepSettings(samples=1, workers=3, progress=False))
+        assert seen["during"] == signal.SIG_IGN and signal.getsignal(signal.SIGINT) is handler
+        assert n == 3 and seen["kw"]["n_workers"] == 3
+        assert seen["kw"]["preload"] == ["rcopt.sweep._worker_setup"]
+        dask_setup(None)  # what a (restarted) worker runs at its start
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@pytest.mark.slow
+def test_local_workers_ignore_ctrl_c_and_the_study_keeps_its_handler():
+    """Ctrl-C reaches a LocalCluster's workers too: they ignore it (from their start, and a
+    restarted one as well), the study's own handler is back once the cluster is up."""
+    from rcopt.sweep import _study
+
+    def handler(signum, frame):  # pragma: no cover - not called
+        raise KeyboardInterrupt
+
+    def disposition():
+        import signal as s
+
+        return s.getsignal(s.SIGINT) == s.SIG_IGN
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        client, cluster, n = _study._client(SweepSettings(samples=1, workers=1, progress=False))
+        try:
+            assert signal.getsignal(signal.SIGINT) is handler and n == 1
+            assert list(client.run(disposition).values()) == [True]
+            client.restart()  # a new worker process, started after the handler was restored
+            assert list(client.run(disposition).values()) == [True]
+        finally:
+            client.close()
+            cluster.close()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 @pytest.mark.slow
 def test_ctrl_c_leaves_a_consistent_folder(tmp_path):
     """SIGINT to `rcopt sweep` mid-study: no half part, state 'interrupted', a rerun finishes."""
@@ -491,13 +554,17 @@ def test_ctrl_c_leaves_a_consistent_folder(tmp_path):
     cmd = [sys.executable, "-m", "rcopt", "sweep", "--task", str(task), "--samples", "12",
            "--iterations", "3", "--workers", "2", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
     while not (out / "samples").exists() or not any((out / "samples").glob("part-*.parquet")):
         time.sleep(0.05)
         assert proc.poll() is None
-    proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=120)
+    os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C does: the workers get it too
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130
+    # one line, no worker tracebacks (progress lines aside)
+    assert [x for x in err.splitlines() if not x.startswith("sweep: ")] == [
+        "rcopt sweep: interrupted (SIGINT)"], err
     state = json.loads((out / "study.json").read_text())
     assert state["status"] == "interrupted"
     import pyarrow.parquet as pq

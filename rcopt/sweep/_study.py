@@ -21,7 +21,9 @@ import itertools
 import json
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -163,11 +165,28 @@ def _client(settings: SweepSettings) -> tuple[Any, Any, int]:
         n = max(1, len(client.nthreads()))
         return client, None, n
     n = settings.workers or os.cpu_count() or 1
-    cluster = LocalCluster(
-        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-        silence_logs=40,  # logging.ERROR: a killed worker is reported by the study, not logs
-    )
-    return Client(cluster), cluster, n
+    # Ctrl-C reaches the workers too (one process group): the study handles it (it cancels the
+    # tasks, writes the folder's state and closes the cluster), the workers ignore it. They are
+    # started with SIGINT ignored, which a process keeps across its exec (so none prints a
+    # traceback half-way through its start-up); a worker restarted later sets it itself
+    # (_worker_setup). A Ctrl-C during the cluster's start (a few seconds) is not seen.
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        cluster = LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+            silence_logs=40,  # logging.ERROR: a killed worker is reported by the study, not logs
+            preload=["rcopt.sweep._worker_setup"],
+        )
+        try:
+            client = Client(cluster)
+        except BaseException:
+            cluster.close()
+            raise
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+    return client, cluster, n
 
 
 def _to_result(row: dict[str, Any], names: Sequence[str], n_trials: int) -> SampleResult:
@@ -307,13 +326,13 @@ def run_sweep(spec: ProblemSpec, out: str | Path, settings: SweepSettings, *,
     have = {r["id"]: r for r in folder.rows("samples")}
     missing = [k for k in range(n) if k not in have]
     started = datetime.now(UTC).isoformat(timespec="seconds")
-    folder.write_state("running", samples=n, started=started, done=len(have) if n else 0)
     task = StudyTask(key=key, spec=spec, iterations=n_trials, backend=settings.backend)
     engine: dict[str, Any] = {}
     search_rows: list[dict[str, Any]] = []
     cluster = own = None
     status = "interrupted"
-    try:
+    try:  # from the "running" state on, an interrupt leaves "interrupted"
+        folder.write_state("running", samples=n, started=started, done=len(have) if n else 0)
         t_start = time.perf_counter()
         load_start = os.getloadavg()[0]
         if client is None:
