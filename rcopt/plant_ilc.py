@@ -38,8 +38,8 @@ step, so the sampled loop is exactly :math:`x_{k+1} = \Phi x_k + \Gamma w_k` wit
 of (frequency, rho) with a proven bound of the variation inside a cell;
 :func:`inertia_ratio_range` proves the range of rho over the configurations and over the
 vertices of ``[uncertainty]``; :func:`plant_ilc_analysis` puts them together for a problem file
-with a margin, and :func:`robustness_margins` finds by bisection the largest uniform mass error
-and payload for which the bound still certifies monotone learning.
+with a margin; :func:`rcopt.plant_margins.robustness_margins` finds by bisection the largest
+uniform mass error and payload for which the bound still certifies monotone learning.
 
 Scope (what this proves): the loop linearised about the trial and frozen at each
 configuration of the cover (M_n, M_p held), for every configuration and every member of the set.
@@ -81,8 +81,6 @@ __all__ = [
     "InertiaRatioRange",
     "SymbolBound",
     "PlantIlcAnalysis",
-    "BisectionResult",
-    "RobustnessMargins",
     "mode_loop",
     "rk4_discretise",
     "mode_markov_parameters",
@@ -94,7 +92,6 @@ __all__ = [
     "uncertainty_vertices",
     "symbol_bound",
     "plant_ilc_analysis",
-    "robustness_margins",
 ]
 
 #: Scopes of the analysis: the nominal model (rho = 1), the plant of the file, the set of
@@ -797,6 +794,10 @@ def symbol_bound(
         # split along the variable whose share of the cell's slack is larger
         part_w = dz * nRG + dzd * np.abs(Hc)
         part_r = eps_phi * nRG + eps_gam
+        # where the resolvent bound failed (eps ||R_c|| >= 1, so nRG is meaningless) split
+        # along the larger part of eps itself
+        part_w = np.where(ok, part_w, dz)
+        part_r = np.where(ok, part_r, eps_phi)
         split_w = ~(part_r[keep] > part_w[keep])
         # split in frequency (two children) or in rho (two children)
         hw = 0.5 * cdw
@@ -1094,295 +1095,5 @@ def _zoh_bound(
     return SymbolBound(
         upper=best[0], lower=best[0], accuracy=acc, omega_rad_s=best[1], rho=best[2],
         rho_min=rr.rho_min, rho_max=rr.rho_max, stable=True, refined=False, n_cells=w.size,
-        elapsed_s=time.perf_counter() - t0,
-    )
-
-
-# ============================================================================================
-# Robustness a user plans with: the largest uniform mass error and payload
-# ============================================================================================
-
-
-@dataclass(frozen=True, kw_only=True)
-class BisectionResult:
-    """The largest size of a set for which learning is certified monotone.
-
-    Attributes
-    ----------
-    certified_at : float
-        Largest size certified (0 if even the smallest set fails).
-    refused_at : float or None
-        Smallest size refused found (None if the search limit was certified).
-    limit : float
-        Upper end of the search.
-    evaluations : int
-        Bounds computed.
-    """
-
-    certified_at: float
-    refused_at: float | None
-    limit: float
-    evaluations: int
-
-
-@dataclass(frozen=True, kw_only=True)
-class RobustnessMargins:
-    """Robustness of monotone learning, each found by bisection.
-
-    Attributes
-    ----------
-    uniform_scale_error : BisectionResult
-        Largest e such that every plant with all link masses and inertias anywhere in
-        ``[1 - e, 1 + e]`` times the model's (the ``[plant]`` geometry, no payload) is certified.
-    payload_kg : BisectionResult
-        Largest payload m_L such that the plant of the file with any tip payload in [0, m_L] is
-        certified, kg.
-    margin, accuracy : float
-        As :func:`plant_ilc_analysis`.
-    elapsed_s : float
-        Wall time, s.
-    """
-
-    uniform_scale_error: BisectionResult
-    payload_kg: BisectionResult
-    margin: float
-    accuracy: float
-    elapsed_s: float
-
-
-class _IntervalCertifier:
-    """Certify rho intervals, reusing the union of intervals already certified."""
-
-    def __init__(self, gains: dict[str, Any], h: float, delta: int, qf: float | None,
-                 margin: float, accuracy: float) -> None:
-        self.args = {**gains, "sample_time_s": h, "delta": delta, "q_filter_cutoff_hz": qf,
-                     "accuracy": accuracy}
-        self.threshold = 1.0 - margin
-        self.ok: tuple[float, float] | None = None
-        self.count = 0
-
-    def _piece(self, lo: float, hi: float) -> bool:
-        self.count += 1
-        b = symbol_bound(rho_min=lo, rho_max=hi, decide_at=self.threshold, **self.args)
-        return b.stable and b.upper < self.threshold
-
-    def __call__(self, lo: float, hi: float) -> bool:
-        if self.ok is None:
-            if not self._piece(lo, hi):
-                return False
-            self.ok = (lo, hi)
-            return True
-        a, b = self.ok
-        if lo < a and not self._piece(lo, a):
-            return False
-        if hi > b and not self._piece(b, hi):
-            return False
-        self.ok = (min(a, lo), max(b, hi))
-        return True
-
-
-def _bisect(test: Any, limit: float, tol: float) -> BisectionResult:
-    n0 = 0
-    if not test(0.0):
-        return BisectionResult(certified_at=0.0, refused_at=0.0, limit=limit, evaluations=1)
-    n0 = 1
-    lo, hi = 0.0, None
-    x = limit / 64.0
-    while x <= limit:  # bracket by doubling
-        n0 += 1
-        if test(x):
-            lo = x
-            x *= 2.0
-        else:
-            hi = x
-            break
-    if hi is None:
-        if lo < limit:
-            n0 += 1
-            if test(limit):
-                return BisectionResult(certified_at=limit, refused_at=None, limit=limit,
-                                       evaluations=n0)
-            hi = limit
-        else:
-            return BisectionResult(certified_at=lo, refused_at=None, limit=limit, evaluations=n0)
-    while hi - lo > tol * max(hi, 1e-12):
-        mid = 0.5 * (lo + hi)
-        n0 += 1
-        if test(mid):
-            lo = mid
-        else:
-            hi = mid
-    return BisectionResult(certified_at=lo, refused_at=hi, limit=limit, evaluations=n0)
-
-
-class _SymbolEstimate:
-    """Sampled ``max |1 - z^delta H_rho(z)|`` over a rho interval: a guess, never a proof.
-
-    The same RK4 mode loop as :func:`symbol_bound` (no Q-filter: the margins need none),
-    evaluated on :func:`symbol_bound`'s initial frequency grid, refined around its largest
-    value, at the interval's ends and at the points ``ratio**k`` inside it (each rho once).
-    """
-
-    def __init__(self, gains: dict[str, Any], h: float, delta: int, ratio: float = 1.02) -> None:
-        k = gains["observer_gain"]
-        self.A0, self.A1, self.B0, self.B1 = _mode_matrices(
-            float(gains["Kp"]), float(gains["Kd"]), None if k is None else float(k))
-        n = self.A0.shape[0]
-        self.C = np.zeros(n)
-        self.C[:2] = [gains["kp"], gains["kd"]]
-        self.h, self.delta, self.log_ratio = h, delta, math.log(ratio)
-        nyq = math.pi / h
-        self.w = np.unique(np.concatenate([
-            [0.0], np.geomspace(0.05, nyq, 400), np.linspace(0.0, nyq, 401)]))
-        self._memo: dict[float, float] = {}
-
-    def _symbol(self, rho: float, w: np.ndarray) -> np.ndarray:
-        Phi, Gam = rk4_discretise(self.A0 + rho * self.A1, self.B0 + rho * self.B1, self.h)
-        z = np.exp(1j * w * self.h)
-        M = z[:, None, None] * np.eye(Phi.shape[0])[None] - Phi[None]
-        H = np.linalg.solve(M, np.broadcast_to(Gam, (w.size, Gam.size))[..., None])[..., 0] @ self.C
-        return np.abs(1.0 - z**self.delta * H)
-
-    def at(self, rho: float) -> float:
-        """Sampled supremum over frequency at one rho."""
-        if rho not in self._memo:
-            g = self._symbol(rho, self.w)
-            i = int(np.argmax(g))
-            fine = np.linspace(self.w[max(i - 1, 0)], self.w[min(i + 1, self.w.size - 1)], 65)
-            self._memo[rho] = float(max(g[i], np.max(self._symbol(rho, fine))))
-        return self._memo[rho]
-
-    def over(self, lo: float, hi: float) -> float:
-        """Sampled supremum over frequency and ``[lo, hi]``."""
-        k = np.arange(math.ceil(math.log(lo) / self.log_ratio),
-                      math.floor(math.log(hi) / self.log_ratio) + 1)
-        rhos = {lo, hi} | {float(x) for x in np.exp(k * self.log_ratio) if lo < x < hi}
-        return max(self.at(r) for r in rhos)
-
-
-def _bisect_guided(
-    guess: Any, prove: Any, limit: float, tol: float
-) -> tuple[BisectionResult, int]:
-    """:func:`_bisect` with ``prove``'s verdicts, most of them guessed, the result proven.
-
-    The bisection runs on the guesses (``guess(x)``), overridden by every verdict already
-    proven. Its result rests on two answers: ``certified_at`` is certified and ``refused_at``
-    is refused (or, if the smallest set fails, 0 refused). Those two are then proven
-    (``prove(x)``); if a proof contradicts its guess, the bisection runs again with that
-    verdict known, until the two answers it rests on are both proven. For a verdict that
-    grows with the set (a larger set, a larger rho range and supremum), every other answer of
-    that path then follows from the two proven ones, so the result is the one :func:`_bisect`
-    gives with ``prove`` at every step, after two proofs instead of one per step. Returns the
-    result and the number of bisections run.
-    """
-    known: dict[float, bool] = {}
-    runs = 0
-    while True:
-        runs += 1
-        res = _bisect(lambda x: known[x] if x in known else bool(guess(x)), limit, tol)
-        if res.refused_at == 0.0:
-            claims = [(0.0, False)]
-        else:
-            claims = [(res.certified_at, True)]
-            if res.refused_at is not None:
-                claims.append((res.refused_at, False))
-        consistent = True
-        for x, expected in claims:
-            if x not in known:
-                known[x] = bool(prove(x))
-            consistent = consistent and known[x] is expected
-        if consistent:
-            return res, runs
-
-
-def robustness_margins(
-    spec: ProblemSpec,
-    *,
-    margin: float = 1e-3,
-    accuracy: float = 1e-4,
-    relative_tolerance: float = 0.02,
-    max_scale_error: float = 0.9,
-    max_payload_kg: float = 100.0,
-) -> RobustnessMargins:
-    """The largest uniform mass-and-inertia error and payload for which learning stays monotone.
-
-    Each set grows with its size (a larger set has a larger rho range, and the bound is a
-    supremum over it), so bisection on the size is valid. Sizes are found to
-    ``relative_tolerance``; the verdict at each size is :func:`plant_ilc_analysis`'s: a
-    proven :func:`symbol_bound` below ``1 - margin`` on the size's rho range.
-
-    How it is computed: the bisection first runs on guesses (the symbol sampled on a
-    frequency grid at rho points 2 % apart, "certified" when it stays ``accuracy`` below
-    ``1 - margin``), then proves the two answers its result rests on, ``certified_at``
-    certified and ``refused_at`` refused; a proof that contradicts its guess is kept and the
-    bisection runs again, until both are proven (:func:`_bisect_guided`). The rho intervals
-    certified are shared by both margins (a rho interval proven for one set is proven for the
-    other) and each proof covers only the part of a range not certified yet. The result is
-    the one of a bisection with a proof at every step whenever the verdict grows with the
-    set, with two or three bounds computed instead of about 28 on the painting task;
-    :attr:`BisectionResult.evaluations` counts the bounds computed.
-
-    Raises
-    ------
-    InputError
-        If the loop is not covered by the analysis (see :func:`plant_ilc_analysis`).
-    """
-    t0 = time.perf_counter()
-    gains, why = _loop_gains(spec)
-    if gains is None:
-        raise InputError(f"{spec.source}: robustness margins not computed: {why}.")
-    if not margin > accuracy:
-        raise InputError(f"margin = {margin!r} is not larger than accuracy = {accuracy!r}.")
-    h = spec.simulation.sample_time_s
-    delta = int(round(spec.ilc.Delta_s / h))
-    qf = spec.ilc.q_filter_cutoff_hz
-    if not (qf is None and delta in (0, 1)):
-        raise InputError(
-            f"{spec.source}: robustness margins need a finite-horizon bound (delta <= 1, no "
-            f"Q-filter); got delta = {delta}, q_filter_cutoff_hz = {qf}."
-        )
-    r = spec.robot
-    true = spec.plant.resolved(r)
-    model = inertia_matrices(r.masses, r.lengths, r.com or r.lengths, r.inertias)
-    geom = (true["lengths"], true["com"])
-
-    estimate = _SymbolEstimate(gains, h, delta)
-    # a guess is "certified" where the sampled supremum leaves the bound's accuracy below
-    # the threshold (the proof's upper bound may exceed the sampled value by up to accuracy)
-    guess_below = 1.0 - margin - accuracy
-
-    def uniform_range(e: float) -> InertiaRatioRange:
-        lo, hi = 1.0 - e, 1.0 + e
-        plants = [
-            inertia_matrices((m1 * r.masses[0], m2 * r.masses[1]), *geom,
-                             (i1 * r.inertias[0], i2 * r.inertias[1]))
-            for m1, m2, i1, i2 in itertools.product(*[sorted({lo, hi})] * 4)
-        ]
-        return inertia_ratio_range(model, plants)
-
-    def payload_range(m: float) -> InertiaRatioRange:
-        plants = [inertia_matrices(true["masses"], *geom, true["inertias"], p)
-                  for p in sorted({0.0, m})]
-        return inertia_ratio_range(model, plants)
-
-    # one certifier for both: a rho interval certified for one set is certified for the other
-    cert = _IntervalCertifier(gains, h, delta, qf, margin, accuracy)
-    results = []
-    for rho_range, limit in ((uniform_range, max_scale_error), (payload_range, max_payload_kg)):
-        count = cert.count
-
-        def guess(x: float, rho_range=rho_range) -> bool:
-            rr = rho_range(x)
-            return estimate.over(rr.rho_min, rr.rho_max) < guess_below
-
-        def prove(x: float, rho_range=rho_range) -> bool:
-            rr = rho_range(x)
-            return cert(rr.rho_min, rr.rho_max)
-
-        res, _ = _bisect_guided(guess, prove, limit, relative_tolerance)
-        results.append(dataclasses.replace(res, evaluations=cert.count - count))
-    u, p = results
-    return RobustnessMargins(
-        uniform_scale_error=u, payload_kg=p, margin=margin, accuracy=accuracy,
         elapsed_s=time.perf_counter() - t0,
     )

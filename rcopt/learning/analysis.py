@@ -87,6 +87,11 @@ certifies; a value above the limit is a witness that the condition fails (its Ri
 grows). No upper bound is proven at the trial's size. Both
 operators have norm >= 1 (e(t_0) is out of the input's reach: :math:`M` is the identity on it),
 so what the estimate can show is growth above 1.
+
+**The plant condition proven for the long-horizon symbol**: :mod:`rcopt.learning.plant_symbol`
+(the frozen loop of :mod:`rcopt.plant_ilc`, the relative learning symbol of the gradient and
+norm-optimal laws, status "proven (long-horizon symbol)"); it is what
+:func:`rcopt.law_comparison.plant_condition` reports where it covers the loop.
 """
 
 from __future__ import annotations
@@ -120,8 +125,10 @@ __all__ = [
     "norm_optimal_plant_convergence",
 ]
 
-#: What a result's ``status`` can be.
-STATUSES = ("proven", "estimated", "not analysed")
+#: What a result's ``status`` can be: "proven" (for the scope stated), "proven (long-horizon
+#: symbol)" (the bi-infinite operator of the frozen loop, :mod:`rcopt.learning.plant_symbol`:
+#: not the finite trial, so it does not certify), "estimated", "not analysed".
+STATUSES = ("proven", "proven (long-horizon symbol)", "estimated", "not analysed")
 
 #: Largest lifted size for which :meth:`JacobianOperator.matrix` forms the dense matrix.
 DENSE_MAX = 4000
