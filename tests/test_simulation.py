@@ -263,6 +263,23 @@ def test_no_compiler_falls_back_to_vm_with_one_warning(ref_spec, monkeypatch):
         simulate(spec, iterations=1, progress=False, backend="compiled")
 
 
+def test_cli_shows_the_no_compiler_warning_as_one_rcopt_line(tmp_path, monkeypatch, capsys):
+    from rcopt.cli import main
+
+    task = _variant_toml(tmp_path, "ok")
+    monkeypatch.setattr(_native, "find_compiler", lambda: None)
+    monkeypatch.setattr(sim, "_VM_WARNED", False)
+    assert main(["simulate", "--task", str(task), "--iterations", "1", "--out",
+                 str(tmp_path / "run")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    warned = [x for x in err if "virtual machine" in x]
+    assert warned == [
+        "rcopt simulate: warning: no C compiler was found; the rollout runs on CasADi's virtual "
+        "machine, about 10-100x slower than compiled. Install gcc or set $CC."
+    ]
+    assert not [x for x in err if "RuntimeWarning" in x or "simulation.py" in x]
+
+
 def test_compiled_rollout_is_cached_by_content_hash(ref_spec, tmp_path, monkeypatch):
     if _native.find_compiler() is None:
         pytest.skip("no C compiler")
@@ -427,6 +444,20 @@ def test_diverging_gain_stops_early_naming_trial_and_gain(ref_spec):
     assert not np.isfinite(partial.rms_rad[-1]) or (
         partial.rms_rad[-1] > spec.ilc.divergence_factor * partial.rms_rad[0]
     )
+
+
+def test_first_trial_blowing_up_points_at_the_feedback_not_the_learning(ref_spec):
+    """Kd h = 50 is far outside RK4's region: trial 1 blows up before any learning update."""
+    spec = short_spec(ref_spec, 0.05)
+    spec = dataclasses.replace(spec, controller=dataclasses.replace(spec.controller,
+                                                                    Kd=(5e4, 5e4)))
+    with pytest.raises(DivergenceError) as info:
+        simulate(spec, iterations=3, progress=False)
+    msg = str(info.value)
+    assert info.value.trial == 1 and info.value.result.n_trials == 1
+    assert "before any learning update" in msg and "lower kp/kd" not in msg
+    assert "[controller].Kp" in msg and "Kd = [50000.0, 50000.0]" in msg
+    assert "[observer]" in msg and "[simulation].sample_time_s = 0.001 s" in msg
 
 
 def test_non_integer_step_count_is_rejected(ref_spec):
