@@ -797,7 +797,8 @@ def _parameters(spec: ProblemSpec) -> dict[str, Any]:
 #: Why ``rcopt design`` gives no robustness margins for a Q-filter or delta >= 2 design.
 ROBUSTNESS_NOT_COMPUTED = (
     "not computed by rcopt design for a Q-filter or delta >= 2 design: each size needs the "
-    "finite-horizon lifted bound over a wide rho range (minutes); rcopt verify --robustness "
+    "finite-horizon lifted bound over a wide rho range (tens of seconds on a quiet 2-core "
+    "machine, minutes under load); rcopt verify --robustness "
     "computes them"
 )
 
