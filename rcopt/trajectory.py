@@ -43,6 +43,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -85,6 +87,7 @@ __all__ = [
     "timed_path",
     "design_reference",
     "reference_for",
+    "HEARTBEAT_S",
 ]
 
 
@@ -1436,6 +1439,14 @@ def _warm_multipliers() -> bool:
 _NLP_EVALUATION = {"fixed": "mx", "free": "sx-blocks"}
 
 
+#: Moving knots: the expanded NLP's objective and constraints go through CasADi's common
+#: subexpression elimination (``casadi.cse``) before their derivatives are taken, so that the
+#: gradient, the Jacobian blocks and the Hessian terms are built from the smaller graph (painting
+#: quintic: 700 000 instead of 773 000 SX instructions in the derivative functions, the same
+#: iterates; docs/benchmarks.md, NLP section). False: as before.
+_CSE_TERMS = True
+
+
 def _nlpsol(name: str, nlp: dict[str, Any], opts: dict[str, Any], *, free: bool) -> Any:
     """IPOPT on the NLP, evaluated as :data:`_NLP_EVALUATION` says."""
     if _NLP_EVALUATION["free" if free else "fixed"] == "sx":
@@ -1471,6 +1482,8 @@ def _block_solver(
     ps = ca.SX.sym("p", p.numel())
     terms = ca.Function("design_nlp_terms", [x, p], [f, *g]).expand()
     out = terms(xs, ps)
+    if _CSE_TERMS:  # one node per distinct subexpression (the same values)
+        out = ca.cse(out)
     f_sx, g_sx = out[0], out[1:]
     lam_f = ca.SX.sym("lam_f")
     if "objective" not in derivatives:
@@ -1548,6 +1561,59 @@ def _design_nlp(
     return nlp
 
 
+#: Seconds between two lines of :func:`design_reference`'s heartbeat during a long IPOPT solve.
+HEARTBEAT_S = 10.0
+
+#: The shortest pause between two heartbeat lines (an interval of 0 prints at once, then so).
+_HEARTBEAT_MIN_S = 0.5
+
+
+class _Heartbeat:
+    """While the ``with`` block runs (an IPOPT solve), one line on stderr every ``interval_s``
+    seconds, from a daemon thread, in the style of rcopt's stage lines::
+
+        [reference quintic] ... IPOPT still running after 10 s (optimized placement, limit round 1)
+
+    Nothing is printed when the block ends first (a short solve), nor with ``interval_s``
+    None; ``interval_s = 0`` prints a line at once, then every :data:`_HEARTBEAT_MIN_S`. IPOPT
+    runs in CasADi's C++ with Python's lock released, so the thread gets to run meanwhile.
+    """
+
+    def __init__(self, method: str, detail: str, interval_s: float | None) -> None:
+        self.method, self.detail = method, detail
+        self.interval_s = interval_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t0 = 0.0
+
+    def __enter__(self) -> _Heartbeat:
+        if self.interval_s is not None:
+            self._t0 = time.perf_counter()
+            self._thread = threading.Thread(
+                target=self._run, name="rcopt-ipopt-heartbeat", daemon=True
+            )
+            self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        assert self.interval_s is not None
+        wait = max(self.interval_s, 0.0)
+        while not self._stop.wait(wait):
+            elapsed = time.perf_counter() - self._t0
+            print(
+                f"[reference {self.method}] ... IPOPT still running after {elapsed:.0f} s "
+                f"({self.detail})",
+                file=sys.stderr,
+                flush=True,
+            )
+            wait = max(self.interval_s, _HEARTBEAT_MIN_S)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+
+
 def _solve_design(
     model: _DesignModel,
     layout: KnotLayout,
@@ -1556,6 +1622,8 @@ def _solve_design(
     *,
     free_knots: bool,
     probes0: Sequence[tuple[int, float]] = (),
+    placement: str = "",
+    heartbeat_s: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, SolverStats]:
     """Solve the design NLP from (tau0, Q0); knot times free within their parts if asked.
 
@@ -1570,7 +1638,8 @@ def _solve_design(
     :data:`_START_PROBES`); where a limit is
     still exceeded in a segment that already has such a point, that joint's limit is scaled
     by ``(1 - 1e-3) / ratio``.
-    At most ``[design.solver].limit_rounds`` such rounds.
+    At most ``[design.solver].limit_rounds`` such rounds. Every ``heartbeat_s`` seconds of a
+    solve a line on stderr says it is still running (:class:`_Heartbeat`; None: silent).
     """
     spec = model.spec
     n = spec.n_joints
@@ -1587,7 +1656,9 @@ def _solve_design(
     iterations, wall, rounds = 0, 0.0, 0
     max_rounds = spec.design.solver.limit_rounds
     while True:
-        xopt, gval, st, w = nlp.solve(x, factors, probes, lam)
+        what = f"{placement} placement" + (f", limit round {rounds}" if rounds else "")
+        with _Heartbeat(model.method, what, heartbeat_s):
+            xopt, gval, st, w = nlp.solve(x, factors, probes, lam)
         iterations += int(st.get("iter_count", 0))
         wall += w
         success = bool(st.get("success", False))
@@ -1764,6 +1835,7 @@ def design_reference(
     solve: bool = True,
     raise_on_failure: bool = True,
     reuse: Sequence[ReferenceDesign] = (),
+    heartbeat_s: float | None = HEARTBEAT_S,
 ) -> ReferenceDesign:
     r"""Design the joint reference of a problem for one spline method and placement.
 
@@ -1822,6 +1894,10 @@ def design_reference(
         For ``placement="optimized"``: designs of the fixed placements already made for this
         problem and method (e.g. the one in use), taken as starting points instead of being
         solved again.
+    heartbeat_s : float or None
+        While an IPOPT solve runs longer than this, s, a line on stderr every ``heartbeat_s``
+        says it is still running (the optimized placement of a URDF arm can take minutes);
+        default :data:`HEARTBEAT_S`; None: silent. A shorter solve prints nothing.
 
     Returns
     -------
@@ -1892,7 +1968,8 @@ def design_reference(
                 start.solver.probes
             )
             tau0, Q0, sigma, stats = _solve_design(
-                model, layout, tau0, Q0, free_knots=free, probes0=probes0
+                model, layout, tau0, Q0, free_knots=free, probes0=probes0,
+                placement="optimized" if free else place, heartbeat_s=heartbeat_s,
             )
             if not stats.success and raise_on_failure:
                 if stats.status == "NonIpopt_Exception_Thrown":

@@ -799,3 +799,49 @@ def test_optimized_design_is_that_of_casadis_own_derivatives(tmp_path, monkeypat
     assert new.objective.total == pytest.approx(old.objective.total, rel=1e-9)
     np.testing.assert_allclose(new.knot_times, old.knot_times, atol=1e-6)
     assert new.objective.max_waypoint_error_m < 1e-9
+
+
+def test_moving_knot_derivatives_with_common_subexpressions_eliminated(tmp_path, monkeypatch):
+    # The knot-moving NLP's expanded terms go through casadi.cse before their derivatives
+    # (rcopt.trajectory._CSE_TERMS): fewer SX instructions, the same gradient, Jacobian and
+    # Hessian (to rounding) at a random point, extra limit points included.
+    trajectory, model, layout, q0 = _moving_knot_nlps(tmp_path, "quintic")
+    rng = np.random.default_rng(17)
+    out, size = {}, {}
+    for cse in (False, True):
+        monkeypatch.setattr(trajectory, "_CSE_TERMS", cse)
+        nlp = trajectory._DesignNLP(
+            model, layout, layout.t, q0, free_knots=True, probe_segments=[1, 4]
+        )
+        if not cse:
+            x = nlp.x0 + 1e-3 * rng.standard_normal(nlp.x0.size)
+            p = nlp.parameters([(1, 0.3), (4, 0.7)])
+            lam_g = rng.standard_normal(nlp.lbg0.size)
+        grad, jac, hess = (nlp.solver.get_function(k)
+                           for k in ("nlp_grad_f", "nlp_jac_g", "nlp_hess_l"))
+        out[cse] = [np.asarray(grad(x, p)[1]).ravel(), np.asarray(jac(x, p)[1].full()),
+                    np.asarray(hess(x, p, 0.7, lam_g).full())]
+        size[cse] = sum(f.n_instructions() for fns in nlp.derivatives.values() for f in fns)
+    assert size[True] < 0.97 * size[False]
+    for a, b in zip(out[True], out[False], strict=True):
+        assert a.shape == b.shape
+        assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(b)))
+
+
+def test_long_ipopt_solve_prints_a_heartbeat(tmp_path, capsys):
+    # While IPOPT runs longer than heartbeat_s a line on stderr says so (0 here: at once, so
+    # that the test needs no timing); nothing with None or an interval longer than the solve.
+    from rcopt.trajectory import HEARTBEAT_S
+
+    spec = load_problem(_small_painting(str(tmp_path)))
+    design_reference(spec, "cubic", placement="uniform", heartbeat_s=None)
+    design_reference(spec, "cubic", placement="uniform", heartbeat_s=1e6)
+    assert "still running" not in capsys.readouterr().err
+    d = design_reference(spec, "cubic", placement="uniform", heartbeat_s=0)
+    assert d.solver.success
+    err = capsys.readouterr().err
+    assert re.search(
+        r"^\[reference cubic\] \.\.\. IPOPT still running after \d+ s \(uniform placement\)$",
+        err, re.M,
+    ), err
+    assert design_reference.__kwdefaults__["heartbeat_s"] == HEARTBEAT_S == 10.0
