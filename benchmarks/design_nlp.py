@@ -33,9 +33,9 @@ Variants (``--variants``, any of):
   UTC: IPOPT's warm start from the last multipliers (``warm_start_init_point``, barrier 1e-3,
   pushes 1e-9) and no extra limit points from the fixed starting design
   (``rcopt.trajectory._WARM_ROUND``, ``_START_PROBES``);
-- ``no-cse``: this tree without the common subexpression elimination of the knot-moving
-  NLP's expanded terms before their derivatives (``rcopt.trajectory._CSE_TERMS``), as before
-  2026-12-17 01:15 UTC.
+- ``cse``: this tree with the knot-moving NLP's expanded terms through CasADi's common
+  subexpression elimination before their derivatives (``rcopt.trajectory._CSE_TERMS``; not
+  shipped: it changes IPOPT's path).
 
 With ``--simulate`` each design's reference also runs the problem's simulation
 (``rcopt.simulation.simulate``, the problem's trials) and the JSON gets its RMS error of the
@@ -114,8 +114,8 @@ def worker(
             "ipopt.warm_start_mult_bound_push": 1e-9,
         }
         trajectory._START_PROBES = False
-    elif variant == "no-cse":
-        trajectory._CSE_TERMS = False
+    elif variant == "cse":
+        trajectory._CSE_TERMS = True
     # CPU s of the IPOPT calls and of the NLP builds, each split into fixed and moving knots
     cpu = {"ipopt": 0.0, "ipopt_free": 0.0, "build_free": 0.0}
     solve = trajectory._DesignNLP.solve

@@ -1439,12 +1439,14 @@ def _warm_multipliers() -> bool:
 _NLP_EVALUATION = {"fixed": "mx", "free": "sx-blocks"}
 
 
-#: Moving knots: the expanded NLP's objective and constraints go through CasADi's common
-#: subexpression elimination (``casadi.cse``) before their derivatives are taken, so that the
-#: gradient, the Jacobian blocks and the Hessian terms are built from the smaller graph (painting
-#: quintic: 700 000 instead of 773 000 SX instructions in the derivative functions, the same
-#: iterates; docs/benchmarks.md, NLP section). False: as before.
-_CSE_TERMS = True
+#: Moving knots: True sends the expanded NLP's objective and constraints through CasADi's
+#: common subexpression elimination (``casadi.cse``) before their derivatives are taken
+#: (painting quintic: 700 000 instead of 773 000 SX instructions in the derivative functions).
+#: Off: the derivatives then differ in rounding, which changed IPOPT's path (welding quintic 175
+#: instead of 116 iterations to another local optimum, J -2.6e-3 relative; painting cubic 79
+#: instead of 91 to the same J) for callbacks only about 10 % cheaper (docs/benchmarks.md, NLP
+#: section; ``benchmarks/design_nlp.py --variants default,cse``).
+_CSE_TERMS = False
 
 
 def _nlpsol(name: str, nlp: dict[str, Any], opts: dict[str, Any], *, free: bool) -> Any:
