@@ -33,6 +33,12 @@ Variants (``--variants``, any of):
   UTC: IPOPT's warm start from the last multipliers (``warm_start_init_point``, barrier 1e-3,
   pushes 1e-9) and no extra limit points from the fixed starting design
   (``rcopt.trajectory._WARM_ROUND``, ``_START_PROBES``);
+- ``ipopt:KEY=VALUE+KEY=VALUE``: this tree with those IPOPT options for every knot-moving
+  solve (``ipopt1:`` for the first one only, not the tightening rounds), e.g.
+  ``ipopt:mumps_permuting_scaling=0+mumps_scaling=0`` or ``ipopt1:mu_init=0.01``;
+- ``mu4``: this tree with the moving-knot tightening rounds as before 2026-12-17 01:40 UTC:
+  barrier 1e-4 and IPOPT's default pushes into the bounds (1e-2) instead of 1e-6 and 1e-6
+  (``rcopt.trajectory._WARM_ROUND``);
 - ``cse``: this tree with the knot-moving NLP's expanded terms through CasADi's common
   subexpression elimination before their derivatives (``rcopt.trajectory._CSE_TERMS``; not
   shipped: it changes IPOPT's path).
@@ -116,8 +122,32 @@ def worker(
         trajectory._START_PROBES = False
     elif variant == "cse":
         trajectory._CSE_TERMS = True
+    elif variant == "mu4":
+        trajectory._WARM_ROUND = {"ipopt.mu_init": 1e-4}
+    elif variant.startswith(("ipopt:", "ipopt1:")):
+        # IPOPT options for the knot-moving solves (ipopt1: the first one only), "k=v+k=v"
+        first_only = variant.startswith("ipopt1:")
+        extra_ipopt = {}
+        for kv in variant.split(":", 1)[1].split("+"):
+            k, v = kv.split("=")
+            for cast in (int, float, str):
+                try:
+                    extra_ipopt["ipopt." + k] = cast(v)
+                    break
+                except ValueError:
+                    pass
+        blocks = trajectory._block_solver
+
+        def with_options(name, x, p, f, g, keys, opts, derivatives):  # noqa: ANN001, ANN202
+            if not (first_only and "ipopt.mu_init" in opts):
+                opts = {**opts, **extra_ipopt}
+            return blocks(name, x, p, f, g, keys, opts, derivatives)
+
+        trajectory._block_solver = with_options
     # CPU s of the IPOPT calls and of the NLP builds, each split into fixed and moving knots
     cpu = {"ipopt": 0.0, "ipopt_free": 0.0, "build_free": 0.0}
+    # per knot-moving solve: iterations, IPOPT CPU s, of which the callbacks' CPU s
+    solves: list[list[float]] = []
     solve = trajectory._DesignNLP.solve
     build = trajectory._DesignNLP.__init__
 
@@ -128,6 +158,9 @@ def worker(
         cpu["ipopt"] += dt
         if self.free_knots:
             cpu["ipopt_free"] += dt
+            st = r[2]
+            callbacks = sum(v for k, v in st.items() if k.startswith("t_proc_nlp_"))
+            solves.append([int(st.get("iter_count", 0)), dt, callbacks])
         return r
 
     def timed_build(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
@@ -143,6 +176,7 @@ def worker(
     for method in methods:
         c0, t0 = time.process_time(), time.perf_counter()
         cpu.update(dict.fromkeys(cpu, 0.0))
+        solves.clear()
         d = trajectory.design_reference(spec, method, placement=placement)
         out[method] = {
             "ipopt_s": d.solver.wall_s,
@@ -159,6 +193,7 @@ def worker(
             "waypoint_error_m": d.objective.max_waypoint_error_m,
             "success": d.solver.success,
             "knots": [float(t) for t in d.knot_times],
+            "solves": [list(x) for x in solves],
         }
         if sim:
             from rcopt.simulation import simulate
@@ -231,6 +266,27 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"{med['call_cpu_s']:.2f} | {med['call_wall_s']:.2f} | {last['J']:.10g} | "
                   f"{last['max_limit_ratio']:.9g} | "
                   f"{last.get('waypoint_error_m', float('nan')):.2g} |")
+    if any(r[m].get("solves") for rs in runs.values() for r in rs for m in methods):
+        print()
+        print("Knot-moving solves (first, then each tightening round; medians over the rounds): "
+              "iterations, IPOPT CPU s, of which the callbacks (IPOPT's t_proc_nlp_*) and the "
+              "rest (MUMPS and IPOPT's own work)")
+        print()
+        print("| task | variant | method | iterations per solve | IPOPT CPU s per solve | "
+              "callbacks CPU s | rest CPU s | callbacks share |")
+        print("|---|---|---|---|---|---|---|---|")
+        for (task, _placement, variant), rs in runs.items():
+            for m in methods:
+                per = [r[m].get("solves", []) for r in rs]
+                if not per[-1] or any(len(x) != len(per[-1]) for x in per):
+                    continue
+                med = [[statistics.median(x[i][j] for x in per) for j in range(3)]
+                       for i in range(len(per[-1]))]
+                cpu_s = sum(x[1] for x in med)
+                cb = sum(x[2] for x in med)
+                print(f"| {task} | {variant} | {m} | {' + '.join(f'{x[0]:.0f}' for x in med)} | "
+                      f"{' + '.join(f'{x[1]:.2f}' for x in med)} | {cb:.2f} | "
+                      f"{cpu_s - cb:.2f} | {cb / cpu_s:.0%} |")
     variants = args.variants.split(",")
     if len(variants) > 1:
         print()

@@ -1403,17 +1403,31 @@ def _design_model(spec: ProblemSpec, method: str, rest_waypoint: tuple[int, ...]
 
 
 #: IPOPT's barrier parameter at the start of a tightening round with moving knots.
-_WARM_MU_INIT = 1e-4
+_WARM_MU_INIT = 1e-6
+
+#: How far IPOPT pushes the start of a tightening round into the bounds (``bound_push``,
+#: ``bound_frac`` and their ``slack_`` twins; IPOPT's default 1e-2), matched to the small
+#: barrier parameter so that the slacks of the active limits start near the last solution.
+_WARM_PUSH = 1e-6
 
 #: IPOPT's options for a tightening round with moving knots. The round starts from the last
-#: round's solution with a small barrier parameter, but with IPOPT's own initialisation of the
-#: slacks and multipliers (pushed 1e-2 into the bounds, least-squares multipliers). From the
-#: last multipliers with the slacks pushed only 1e-9 into the bounds (``warm_start_init_point``
-#: with barrier 1e-3, as before) the first steps were long and cut short (norm 1e5, alpha
-#: 1e-4), and a round took 50-135 iterations instead of 10-30, at times wandering off to
-#: another local optimum (docs/benchmarks.md, NLP section). With
+#: round's solution with a small barrier parameter and the slacks pushed only
+#: :data:`_WARM_PUSH` into the bounds, but with IPOPT's own initialisation of the
+#: multipliers (least squares). With barrier 1e-4 and IPOPT's default pushes (1e-2, as
+#: before 2026-12-17) a round took 9-31 iterations, with these 5-20, to the same designs
+#: (painting quintic 31 + 27 -> 20 + 10; welding quintic alone ends 3.0e-5 relative higher in J,
+#: a neighbouring optimum; docs/benchmarks.md, NLP section). From the last multipliers with the
+#: slacks pushed 1e-9 (``warm_start_init_point`` with barrier 1e-3, before 2026-12-16 22:00)
+#: the first steps were long and cut short (norm 1e5, alpha 1e-4), and a round took 50-135
+#: iterations, at times wandering off to another local optimum. With
 #: ``"ipopt.warm_start_init_point": "yes"`` here a round also starts from the last multipliers.
-_WARM_ROUND: dict[str, Any] = {"ipopt.mu_init": _WARM_MU_INIT}
+_WARM_ROUND: dict[str, Any] = {
+    "ipopt.mu_init": _WARM_MU_INIT,
+    "ipopt.bound_push": _WARM_PUSH,
+    "ipopt.bound_frac": _WARM_PUSH,
+    "ipopt.slack_bound_push": _WARM_PUSH,
+    "ipopt.slack_bound_frac": _WARM_PUSH,
+}
 
 #: Moving knots: the first solve has the extra limit points of the fixed placement it starts
 #: from switched on (``SolverStats.probes`` of that design), where the knots start. A
