@@ -642,6 +642,41 @@ def test_moving_knot_rounds_start_from_the_last_solution(tmp_path, monkeypatch):
     assert rounds["new"] < rounds["previous"]
 
 
+@pytest.mark.slow
+def test_moving_knot_rounds_start_near_the_last_solution(tmp_path, monkeypatch):
+    # A tightening round with moving knots starts with barrier 1e-6 and the slacks pushed only
+    # 1e-6 into the bounds (_WARM_ROUND): the same design as with barrier 1e-4 and IPOPT's
+    # default pushes (1e-2, the options before), in fewer iterations of the rounds; both meet
+    # the limits on the dense grid. A round's NLP gets those options, the first solve not.
+    from rcopt import trajectory
+
+    assert trajectory._WARM_ROUND["ipopt.bound_push"] == trajectory._WARM_PUSH <= 1e-4
+    iters: list[tuple[bool, int]] = []
+    solve = trajectory._DesignNLP.solve
+
+    def recording(self, x0, factors, probes=(), lam=None):
+        out = solve(self, x0, factors, probes, lam)
+        if self.free_knots:
+            iters.append((self.warm, int(out[2]["iter_count"])))
+        return out
+
+    monkeypatch.setattr(trajectory._DesignNLP, "solve", recording)
+    spec = _tight_acceleration(tmp_path)
+    starts = [design_reference(spec, "improved", placement=p) for p in ("nonuniform", "uniform")]
+    designs, rounds = {}, {}
+    for name, options in (("new", trajectory._WARM_ROUND), ("before", {"ipopt.mu_init": 1e-4})):
+        monkeypatch.setattr(trajectory, "_WARM_ROUND", options)
+        iters.clear()
+        d = designs[name] = design_reference(spec, "improved", placement="optimized", reuse=starts)
+        assert d.solver.success and d.limits_met and d.solver.limit_rounds >= 1
+        assert [w for w, _ in iters] == [False] + [True] * d.solver.limit_rounds
+        rounds[name] = sum(n for w, n in iters if w)
+    new, before = designs["new"], designs["before"]
+    assert new.objective.total == pytest.approx(before.objective.total, rel=1e-7)
+    np.testing.assert_allclose(new.knot_times, before.knot_times, atol=1e-5)
+    assert rounds["new"] < rounds["before"]
+
+
 # ------------------------------------------------------------------------------------------
 # The design NLP of a URDF arm
 # ------------------------------------------------------------------------------------------
