@@ -43,7 +43,13 @@ from rcopt.learning.analysis import (
     norm_optimal_convergence,
     norm_optimal_plant_convergence,
 )
-from rcopt.learning.plant_symbol import plant_symbol_condition
+from rcopt.learning.plant_symbol import (
+    COVER_MARGIN_RAD,
+    ConfigurationCover,
+    every_configuration,
+    plant_symbol_condition,
+    reference_cover,
+)
 from rcopt.problem import LAWS, ProblemSpec
 from rcopt.simulation import SimulationResult, learning_law, plant_rollout, simulate
 from rcopt.trial import TrialSetup, trial_setup
@@ -60,6 +66,7 @@ __all__ = [
     "LawConditions",
     "law_conditions",
     "plant_condition",
+    "trial_cover",
 ]
 
 #: RMS error levels (rad) whose first trial the comparison reports.
@@ -328,8 +335,9 @@ def law_conditions(
       singular direction, :math:`r/(r + q\hat\sigma^2)`, is reported.
 
     For either, the condition on the plant of the file (:func:`plant_condition`): proven for
-    the long-horizon operator of the frozen loop at every configuration
-    (:mod:`rcopt.learning.plant_symbol`, status "proven (long-horizon symbol)": shown, with
+    the long-horizon operator of the frozen loop at every configuration of the trial's cover
+    (:func:`trial_cover`; :mod:`rcopt.learning.plant_symbol`, status "proven (long-horizon
+    symbol)": shown, with
     its margin, but it does not certify the finite trial), or, where that analysis does not
     cover the loop, the Lanczos estimate at the trial's size (a lower bound of the norm, so
     shown but never certifying). Not checked: the linearisation around later trials.
@@ -348,10 +356,11 @@ def law_conditions(
             step = law.step_fraction / est0.norm**2
     plant_cond = plant_condition(law, setup, backend=backend, step_size=step)
     if plant_cond.status == "proven (long-horizon symbol)":
+        cover = plant_cond.details.configurations
         first = ("the finite horizon of the trial on the plant: the plant condition is proven "
                  "for the long-horizon (bi-infinite) operator of the frozen loop, at every "
-                 "configuration, not for the N-sample trial nor along the moving arm "
-                 "(rcopt.learning.plant_symbol)")
+                 f"configuration of its cover ({cover.describe()}), not for the N-sample "
+                 "trial nor along the moving arm (rcopt.learning.plant_symbol)")
     else:
         first = ("a proven bound of the condition on the plant (the update's map with the "
                  "plant's trial map G_p in place of the model's G): it is estimated (a Lanczos "
@@ -360,6 +369,9 @@ def law_conditions(
         first,
         "the linearisation around later trials (checked at u_l = 0 without disturbance)",
     )
+    if plant_cond.status == "proven (long-horizon symbol)" and cover.margin_rad > 0:
+        not_checked += (f"that the trials after the first stay in the plant condition's cover "
+                        f"(theta2 error below {cover.margin_rad:g} rad)",)
     if isinstance(law, GradientILC):
         pt = law.point(None)
         est = est0
@@ -419,9 +431,55 @@ def law_conditions(
                          conditions=(*conds, plant_cond))
 
 
+def trial_cover(setup: TrialSetup, *, margin_rad: float = COVER_MARGIN_RAD
+                ) -> ConfigurationCover:
+    """The configurations of ``setup``'s trials the plant condition covers: the reference's
+    theta2 range on the half-step grid (every RK4 stage) ``margin_rad`` wider on each side
+    (:func:`rcopt.learning.plant_symbol.reference_cover`); every configuration for an arm
+    without two joints.
+
+    Examples
+    --------
+    >>> from rcopt.problem import load_problem, problems_dir
+    >>> setup = trial_setup(load_problem(problems_dir() / "painting.toml"))
+    >>> c = trial_cover(setup)
+    >>> bool(np.all(c.contains(setup.q_r))), c.cos_range[1] < 1.0
+    (True, True)
+    """
+    if setup.n_joints != 2:
+        return every_configuration()
+    q, dq, _ = setup.reference_half
+    return reference_cover(q, dq, 0.5 * setup.sample_time_s, margin_rad=margin_rad)
+
+
+def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup) -> ConfigurationCover:
+    """``cover`` if the plant's first trial (u_l = 0, the nominal draws) stays in it at every
+    sample, with that said in its label; else every configuration, with the reason.
+
+    The rollout runs on CasADi's virtual machine (about a second at N = 6 000, nothing to
+    compile; the same states as the compiled rollout to rounding)."""
+    if cover.cos_range == (-1.0, 1.0):
+        return cover
+    shape = (setup.n_steps + 1, setup.n_joints)
+    tm_p = TrialMap(plant_rollout(setup), backend="vm")
+    pt_p = TrialPoint(x0=setup.x0, d=np.zeros(shape), stages=setup.stages, params=setup.params)
+    q = tm_p.states(pt_p, np.zeros(shape))[:, : setup.n_joints]
+    e2 = float(np.max(np.abs(setup.q_r[:, 1] - q[:, 1])))
+    inside = cover.contains(q)
+    if np.all(inside):
+        return dataclasses.replace(cover, label=(
+            f"{cover.label}; the plant's first trial (u_l = 0) stays in it (largest theta2 "
+            f"error {e2:.3g} rad, every sample); later trials are not checked"))
+    k = int(np.flatnonzero(~inside)[0])
+    return dataclasses.replace(every_configuration(), label=(
+        f"every configuration: the plant's first trial (u_l = 0) leaves the trial's cover "
+        f"({cover.describe()}) at t = {setup.t[k]:.3g} s (largest theta2 error {e2:.3g} rad)"))
+
+
 def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
                     lanczos_steps: int = 40, method: str = "symbol",
-                    step_size: float | None = None) -> LawConvergence:
+                    step_size: float | None = None,
+                    configurations: str = "trial") -> LawConvergence:
     r"""The model-based law's condition on the plant of the file.
 
     ``method = "symbol"`` (default): the proven long-horizon condition of the frozen loop,
@@ -458,6 +516,13 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
         The proven long-horizon symbol, or the Lanczos estimate at the trial's size.
     step_size : float, optional
         The gradient law's beta for ``"symbol"`` (default: from the power method).
+    configurations : {"trial", "every"}
+        The frozen configurations ``"symbol"`` proves: the trial's (:func:`trial_cover`: the
+        reference's theta2 range :data:`~rcopt.learning.plant_symbol.COVER_MARGIN_RAD`
+        wider on each side, which holds every configuration of a trial whose theta2 tracking
+        error stays below that margin; the plant's first trial is run, u_l = 0, and where it
+        leaves the cover every configuration is proven instead) or every configuration of
+        the arm (``"every"``).
 
     Returns
     -------
@@ -474,6 +539,7 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
                                    "the line-search step depends on each trial's error; the "
                                    "plant condition is analysed for the fixed-step rule only")
     check_choice("method", method, ("symbol", "lanczos"))
+    check_choice("configurations", configurations, ("trial", "every"))
     if method == "symbol":
         if name == "gradient":
             if step_size is None:
@@ -484,7 +550,9 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
         else:
             opts = {"q_e": law.q_e, "r": law.r, "s": law.s,
                     "relaxation": law.schedule.fractions}
-        sym = plant_symbol_condition(setup.spec, name, **opts)
+        cover = (_first_trial_in(trial_cover(setup), setup) if configurations == "trial"
+                 else every_configuration())
+        sym = plant_symbol_condition(setup.spec, name, configurations=cover, **opts)
         if sym.status != "not analysed":
             return dataclasses.replace(sym, reason=f"{sym.reason}; {time.perf_counter() - t0:.3g}"
                                        " s in all")

@@ -527,6 +527,105 @@ def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
     assert odd.status == "not analysed" and "differ between joints" in odd.reason
 
 
+def _painting(law="gradient", plant_scale=None, **ilc):
+    """painting.toml with ``[ilc]`` changed and, with ``plant_scale``, a plant whose masses and
+    inertias are that multiple of the model's."""
+    import dataclasses
+
+    from rcopt.problem import load_problem, problems_dir
+
+    spec = load_problem(problems_dir() / "painting.toml")
+    spec = dataclasses.replace(spec, ilc=dataclasses.replace(spec.ilc, law=law, **ilc))
+    if plant_scale is not None:
+        r = spec.robot
+        spec = dataclasses.replace(spec, plant=dataclasses.replace(
+            spec.plant, masses=tuple(plant_scale * m for m in r.masses),
+            inertias=tuple(plant_scale * i for i in r.inertias)))
+    return spec
+
+
+def test_the_trial_cover_contains_the_reference_and_the_tracking_margin():
+    """The configurations the plant condition proves (law_comparison.trial_cover): every
+    configuration of the reference (on the half-step grid, the RK4 stages), each widened by
+    the margin the task box of the URDF certificate allows for the tracking error, and the
+    exact range of cos theta2 over that interval; the worst configuration of lambda_min(M_n)
+    (theta2 = 0), which painting never visits, is outside it."""
+    from rcopt.box_certificate import TASK_BOX_MARGIN_RAD
+    from rcopt.law_comparison import trial_cover
+    from rcopt.learning.plant_symbol import COVER_MARGIN_RAD, every_configuration, reference_cover
+    from rcopt.trial import trial_setup
+
+    setup = trial_setup(_painting())
+    c = trial_cover(setup)
+    q, dq, _ = setup.reference_half
+    assert c.margin_rad == COVER_MARGIN_RAD == TASK_BOX_MARGIN_RAD
+    assert np.all(c.contains(q)) and np.all(c.contains(setup.q_r))
+    for side in (-1.0, 1.0):  # the tracking margin around every reference configuration
+        assert np.all(c.contains(q + side * np.array([0.0, 0.999 * COVER_MARGIN_RAD])))
+    between = 0.25 * setup.sample_time_s * np.max(np.abs(dq[:, 1]))
+    assert c.theta2_min_rad == pytest.approx(q[:, 1].min() - COVER_MARGIN_RAD - between,
+                                             abs=1e-14)
+    assert c.theta2_max_rad == pytest.approx(q[:, 1].max() + COVER_MARGIN_RAD + between,
+                                             abs=1e-14)
+    cos = np.cos(np.linspace(c.theta2_min_rad, c.theta2_max_rad, 100_001))
+    assert c.cos_range[0] <= cos.min() <= c.cos_range[0] + 1e-9
+    assert c.cos_range[1] - 1e-9 <= cos.max() <= c.cos_range[1]
+    assert not np.any(c.contains(np.array([[0.0, 0.0], [1.0, c.theta2_min_rad - 0.05],
+                                           [1.0, c.theta2_max_rad + 0.05]])))
+    assert every_configuration().cos_range == (-1.0, 1.0)
+    with pytest.raises(InputError, match="q_r has shape"):
+        reference_cover(q[:, :1], dq[:, :1], 1e-3)
+
+
+def test_a_gradient_step_refused_at_every_configuration_is_proven_on_the_trials_cover():
+    """phi = 1.5 on a plant 0.6 x the model (it converges in simulation, docs/learning.md):
+    over every configuration the frozen model's own gain reaches 2.86 (at cos theta2 = 1,
+    never visited) and the condition is refused; over the trial's cover its gain is at most
+    1.89 and the condition is proven. Independently, the coupled 2 x 2 frozen symbol is a
+    W-norm contraction at configurations across the cover, and at cos theta2 = 1 the frozen
+    model's own symbol grows: the configuration-wide extreme is what refused it."""
+    from rcopt.law_comparison import plant_condition
+    from rcopt.learning.plant_symbol import STATUS
+    from rcopt.plant_ilc import inertia_matrices
+    from rcopt.simulation import learning_law
+    from rcopt.trial import trial_setup
+
+    spec = _painting(step_fraction=1.5, plant_scale=0.6)
+    setup = trial_setup(spec)
+    law = learning_law(setup, "gradient", backend="vm")
+    est = law.jacobian_norm(law.point(None), np.zeros((setup.n_steps + 1, 2)))
+    beta = 1.5 / est.norm**2
+    every = plant_condition(law, setup, step_size=beta, configurations="every")
+    trial = plant_condition(law, setup, step_size=beta)
+    assert every.status == trial.status == STATUS
+    assert not every.holds and "gain reaches 2" in every.reason
+    assert trial.holds and trial.value < trial.limit == 1.0 - 1e-3
+    assert trial.details.kappa < 2.0 < every.details.kappa
+    cover = trial.details.configurations
+    assert "first trial (u_l = 0) stays in it" in cover.label and cover.describe() in trial.reason
+    r, p = spec.robot, spec.plant.resolved(spec.robot)
+    M0, M1 = inertia_matrices(r.masses, r.lengths, r.com or r.lengths, r.inertias)
+    P0, P1 = inertia_matrices(p["masses"], p["lengths"], p["com"], p["inertias"])
+    w = np.concatenate([np.geomspace(0.05, np.pi / 1e-3, 150), [0.0]])
+    for c in np.linspace(*cover.cos_range, 4):
+        _, _, sym = _frozen_joint_symbol("gradient", M0 + c * M1, P0 + c * P1, beta, w)
+        assert max(np.linalg.norm(Wl, 2) for Wl, _, _ in sym) <= 1.0 + 1e-9, c
+    _, _, sym = _frozen_joint_symbol("gradient", M0 + M1, M0 + M1, beta, w)
+    assert max(np.linalg.norm(Wl, 2) for Wl, _, _ in sym) > 1.5
+
+
+def test_a_first_trial_that_leaves_the_cover_falls_back_to_every_configuration():
+    """A plant 20 x the model tracks so badly that its first trial leaves the reference's
+    cover: the condition is then proven over every configuration, and says why."""
+    from rcopt.law_comparison import _first_trial_in, trial_cover
+    from rcopt.trial import trial_setup
+
+    setup = trial_setup(_painting(plant_scale=20.0))
+    c = _first_trial_in(trial_cover(setup), setup)
+    assert c.cos_range == (-1.0, 1.0) and c.margin_rad == 0.0
+    assert "first trial (u_l = 0) leaves the trial's cover" in c.label
+
+
 @pytest.mark.slow
 def test_the_simulator_follows_the_plant_symbol_verdict():
     """A plant the long-horizon symbol certifies converges without a rise; one it refuses

@@ -75,10 +75,11 @@ over frequency and the plant's rho range by the branch and bound of
 exact polynomials :math:`P_\rho = n_\rho/a_\rho` in (z, rho) (:class:`_Mismatch`), with the
 model's own gain :math:`\kappa_\omega < 2` proven on every cell. :math:`\sigma` is monotone
 in :math:`\kappa_\omega` at each (omega, rho) (its derivative has the sign of
-:math:`|\Delta|^2 - \mathrm{Re}\Delta`), so the gain's range over the configurations
-(:math:`\lambda_{\min}(M_n(\theta_2))`: its minimum at :math:`\cos\theta_2 = \pm 1`, it is
-concave; its maximum bounded by a grid and Weyl's inequality) and over the step fractions of
-a relaxation schedule is covered by its two ends: two bounds, the larger decides.
+:math:`|\Delta|^2 - \mathrm{Re}\Delta`), so the gain's range over the configurations covered
+(:math:`\lambda_{\min}(M_n(\theta_2))`: concave in :math:`\cos\theta_2`, so its minimum is
+at an end of the cover's range of :math:`\cos\theta_2`; its maximum bounded by a grid and
+Weyl's inequality) and over the step fractions of a relaxation schedule is covered by its two
+ends: two bounds, the larger decides.
 
 **Why a relative symbol, and the "<= 1" of the nominal condition.** The error map itself has
 :math:`\sup_\omega\lVert L(z)\rVert = 1` already on the model: where :math:`|P_1| \to 0` (high
@@ -92,14 +93,26 @@ where :math:`|P_1|` is small: the verdict does not claim a uniform contraction, 
 does not have either). The unreachable first sample e(t_0) of the finite trial is a boundary
 effect of the horizon, outside the long-horizon symbol.
 
-**What is covered.** The frozen configuration (M_n, M_p held, as the PD law's analysis) over
-every configuration, the bi-infinite (long-horizon) operator, the linearisation the law steps
-on taken equal to the nominal loop's (its operating point drops out of the frozen loop). Not
+**What is covered.** The frozen configuration (M_n, M_p held, as the PD law's analysis) at
+every configuration of a :class:`ConfigurationCover`, the bi-infinite (long-horizon)
+operator, the linearisation the law steps on taken equal to the nominal loop's (its
+operating point drops out of the frozen loop). The frozen picture is a statement per
+configuration, so it needs the configurations the arm is in during the trials, and only
+those: the configuration-wide extremes (:math:`\lambda_{\min}(M_n)` at
+:math:`\cos\theta_2 = 1`, the rho range at either end of [-1, 1]) are not needed for
+soundness where the arm never goes there. :func:`reference_cover` gives the interval of
+theta2 that holds every configuration of a trial whose theta2 tracking error stays below a
+margin (0.1 rad, :data:`COVER_MARGIN_RAD`); :func:`rcopt.law_comparison.plant_condition` uses
+it for the trial's reference after checking that the plant's first trial stays in it (else
+every configuration, :func:`every_configuration`, the default here). Both the rho range and
+the gain's range are taken over the cover's :math:`\cos\theta_2` range, independently (a box:
+conservative, sound). Not
 covered: the finite horizon (the adjoint is anti-causal, so the trial's :math:`G_pG^T` is the
 compression of :math:`G_pP_NG^T`, which depends on N, not a compression of the Laurent
 operator: unlike the PD law's causal :math:`I - S_\Delta H`, a finite-section argument does not
 apply), the variation of M along the trajectory, the line-search rules (their step depends on
-each trial's error: not a fixed linear map), weights that differ between joints, S > 0.
+each trial's error: not a fixed linear map), weights that differ between joints, S > 0, and
+whether the trials after the first stay in the cover.
 """
 
 from __future__ import annotations
@@ -114,6 +127,7 @@ import numpy as np
 from scipy.linalg import eigh, matrix_balance
 
 from rcopt._validation import check_choice, check_scalar
+from rcopt.box_certificate import TASK_BOX_MARGIN_RAD
 from rcopt.errors import InputError
 from rcopt.learning.analysis import LawConvergence, _result
 from rcopt.plant_ilc import (
@@ -127,6 +141,7 @@ from rcopt.plant_ilc import (
     rk4_discretise,
     uncertainty_vertices,
 )
+from rcopt.stability import _cos_range
 
 if TYPE_CHECKING:  # pragma: no cover
     from rcopt.problem import ProblemSpec
@@ -134,6 +149,10 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "STATUS",
     "ROUNDING",
+    "COVER_MARGIN_RAD",
+    "ConfigurationCover",
+    "every_configuration",
+    "reference_cover",
     "GainBound",
     "RelativeSymbolBound",
     "PlantSymbolAnalysis",
@@ -151,6 +170,112 @@ STATUS = "proven (long-horizon symbol)"
 #: the resolvent of :func:`rcopt.plant_ilc.mode_symbol`, Delta agrees to 2.3e-7 relative near
 #: the Nyquist frequency (P has a zero close to z = -1) and 3e-10 near z = 1 (tests).
 ROUNDING = 1e-6
+
+#: Margin of the configuration cover around the reference's theta2 range, rad
+#: (:func:`reference_cover`): the room the task's joint box of the URDF certificate leaves for
+#: the trials' tracking error (:data:`rcopt.box_certificate.TASK_BOX_MARGIN_RAD`).
+COVER_MARGIN_RAD = TASK_BOX_MARGIN_RAD
+
+
+# --------------------------------------------------------------------------------------------
+# The configurations covered
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConfigurationCover:
+    r"""The frozen configurations a plant condition covers: an interval of theta2 and the
+    exact range of :math:`\cos\theta_2` over it (M_n and M_p of a two-link arm depend on
+    :math:`\cos\theta_2` only, so the range of cos is what the proof uses)."""
+
+    theta2_min_rad: float
+    """Lower end of the theta2 interval, rad."""
+    theta2_max_rad: float
+    """Upper end of the theta2 interval, rad."""
+    cos_range: tuple[float, float]
+    r"""Exact range of :math:`\cos\theta_2` over the interval."""
+    margin_rad: float
+    """How much wider than the reference's range the interval is on each side, rad (0 for
+    every configuration)."""
+    label: str
+    """What the cover is, in words."""
+
+    def contains(self, q: Any) -> np.ndarray:
+        r"""Whether each configuration of ``q`` (shape (..., 2), rad) is covered, i.e. its
+        :math:`\cos\theta_2` lies in :attr:`cos_range` (1e-12 of rounding allowed)."""
+        c = np.cos(np.asarray(q, dtype=float)[..., 1])
+        lo, hi = self.cos_range
+        return (c >= lo - 1e-12) & (c <= hi + 1e-12)
+
+    def describe(self) -> str:
+        """The interval and the range of cos in one phrase."""
+        return (f"theta2 in [{self.theta2_min_rad:.4f}, {self.theta2_max_rad:.4f}] rad, "
+                f"cos(theta2) in [{self.cos_range[0]:.4f}, {self.cos_range[1]:.4f}]: "
+                f"{self.label}")
+
+
+def every_configuration() -> ConfigurationCover:
+    """The cover of every configuration (cos theta2 in [-1, 1])."""
+    return ConfigurationCover(theta2_min_rad=-math.pi, theta2_max_rad=math.pi,
+                              cos_range=(-1.0, 1.0), margin_rad=0.0,
+                              label="every configuration")
+
+
+def reference_cover(q_r: Any, dq_r: Any, spacing_s: float, *,
+                    margin_rad: float = COVER_MARGIN_RAD) -> ConfigurationCover:
+    r"""The configurations of a trial: the reference's theta2 range, widened.
+
+    .. math::
+
+        [\min_k\theta_{2,r}(t_k) - w,\ \max_k\theta_{2,r}(t_k) + w], \qquad
+        w = \text{margin} + \tfrac{1}{2}\,\text{spacing}\,\max_k|\dot\theta_{2,r}(t_k)| ,
+
+    the second term the reference's motion between its grid points (half the spacing at the
+    sampled largest rate). The interval contains every configuration of a trial whose theta2
+    tracking error stays below ``margin_rad`` at every time: that is what the frozen-loop
+    condition needs of its configurations (module docstring, "What is covered").
+
+    Parameters
+    ----------
+    q_r, dq_r : array_like, shape (K, 2)
+        The reference and its rate on a uniform grid (the trial's half-step grid, so that the
+        RK4 stages are grid points), rad and rad/s.
+    spacing_s : float
+        The grid's spacing, s.
+    margin_rad : float
+        Room for the tracking error, rad.
+
+    Returns
+    -------
+    ConfigurationCover
+
+    Examples
+    --------
+    >>> t = np.linspace(0.0, 1.0, 11)
+    >>> q = np.stack([t, -1.0 - 0.5 * t], axis=1)
+    >>> c = reference_cover(q, np.gradient(q, t, axis=0), 0.1, margin_rad=0.1)
+    >>> round(c.theta2_min_rad, 3), round(c.theta2_max_rad, 3)
+    (-1.625, -0.875)
+    """
+    q = np.asarray(q_r, dtype=float)
+    dq = np.asarray(dq_r, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 2 or q.shape[0] < 1 or dq.shape != q.shape:
+        raise InputError(f"q_r has shape {q.shape} and dq_r {dq.shape}; expected the same "
+                         "(K, 2) shape of a two-link arm's reference.")
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        raise InputError("q_r or dq_r is not finite; expected a reference of finite values.")
+    h = check_scalar("spacing_s", spacing_s, positive=True)
+    m = check_scalar("margin_rad", margin_rad, nonnegative=True)
+    between = 0.5 * h * float(np.max(np.abs(dq[:, 1])))
+    lo = float(np.min(q[:, 1])) - m - between
+    hi = float(np.max(q[:, 1])) + m + between
+    if hi - lo >= 2.0 * math.pi:
+        return every_configuration()
+    return ConfigurationCover(
+        theta2_min_rad=lo, theta2_max_rad=hi, cos_range=_cos_range(lo, hi), margin_rad=m,
+        label=(f"the trial's reference {m:g} rad wider on each side (and "
+               f"{between:.2g} rad for its motion between grid points): every configuration "
+               f"of a trial whose theta2 tracking error stays below {m:g} rad"))
 
 
 # --------------------------------------------------------------------------------------------
@@ -638,6 +763,9 @@ class PlantSymbolAnalysis:
     """How kappa was obtained, in words."""
     rho_range: InertiaRatioRange | None
     """The proven rho range."""
+    configurations: ConfigurationCover | None = None
+    """The frozen configurations covered (the rho range and the gain's range are over
+    them); None when not analysed."""
     bound: RelativeSymbolBound | None
     """The proven bound of sup sigma (the larger of the gain's two ends)."""
     margin: float
@@ -698,6 +826,7 @@ def plant_symbol_analysis(
     s: Any = 0.0,
     relaxation: Any = 1.0,
     scope: str = "plant of the file",
+    configurations: ConfigurationCover | None = None,
     margin: float = 1e-3,
     accuracy: float = 1e-4,
     slack: float = 0.1,
@@ -718,6 +847,10 @@ def plant_symbol_analysis(
         The norm-optimal step fractions; kappa is their largest.
     scope : str
         One of :data:`rcopt.plant_ilc.SCOPES`.
+    configurations : ConfigurationCover, optional
+        The frozen configurations proven (the rho range and the range of
+        :math:`\lambda_{\min}(M_n)` are taken over its :math:`\cos\theta_2` range); default
+        :func:`every_configuration`. :func:`reference_cover` gives a trial's.
     margin, accuracy : float
         As :func:`rcopt.plant_ilc.plant_ilc_analysis` (margin > accuracy).
     slack : float
@@ -747,9 +880,12 @@ def plant_symbol_analysis(
     gains, why = _gains(spec)
     if gains is None:
         return not_analysed(why)
+    cover = every_configuration() if configurations is None else configurations
     model, plants = _model_and_plants(spec, scope)
-    rr = inertia_ratio_range(model, plants)
-    lam_lo, lam_hi = _lambda_min_range(model)
+    rr = inertia_ratio_range(model, plants, cos_range=cover.cos_range)
+    lam_lo, lam_hi = _lambda_min_range(model, cover.cos_range)
+    where_c = ("every configuration" if cover.cos_range == (-1.0, 1.0)
+               else f"cos(theta2) in [{cover.cos_range[0]:.4f}, {cover.cos_range[1]:.4f}]")
     if law == "gradient":
         if step_size is None:
             raise InputError("plant_symbol_analysis(law='gradient') needs step_size (beta).")
@@ -758,7 +894,7 @@ def plant_symbol_analysis(
         ends = [(beta / lam_lo**2, None), (beta / lam_hi**2, None)]
         kappa = beta * gb.upper**2 / lam_lo**2
         how = (f"kappa_omega = beta |P_1|^2 / lambda_min(M_n)^2, beta = {beta:.6g}, "
-               f"lambda_min in [{lam_lo:.6g}, {lam_hi:.6g}] over the configurations; its "
+               f"lambda_min in [{lam_lo:.6g}, {lam_hi:.6g}] over {where_c}; its "
                f"largest value beta sup|P_1|^2 / lambda_min^2 <= {kappa:.6g} (the frozen "
                f"model's beta ||G||^2; sup|P_1| <= {gb.upper:.6g} proven)")
     else:
@@ -781,7 +917,7 @@ def plant_symbol_analysis(
         kappa = float(gs.max())
         how = (f"kappa_omega = g |P_1|^2 / (|P_1|^2 + (r/q) lambda_min(M_n)^2), g in "
                f"[{gs.min():g}, {gs.max():g}] (the step fractions used), r/q = {eps:.3g}, "
-               f"lambda_min in [{lam_lo:.6g}, {lam_hi:.6g}] over the configurations")
+               f"lambda_min in [{lam_lo:.6g}, {lam_hi:.6g}] over {where_c}")
     # sigma is monotone in kappa_omega at each (omega, rho) (its derivative has the sign of
     # |Delta|^2 - Re Delta), so the two ends of the gain's range bound every gain between
     bounds = [relative_symbol_bound(**gains, sample_time_s=h, rho_min=rr.rho_min,
@@ -794,11 +930,12 @@ def plant_symbol_analysis(
     where = (f"sup sigma <= {bound.upper:.6f} (attained {bound.lower:.6f} at "
              f"{bound.omega_rad_s:.4g} rad/s, rho = {bound.rho:.4f}, gain "
              f"{bound.gain_at_worst:.3g}) over rho in [{rr.rho_min:.4f}, {rr.rho_max:.4f}] "
-             f"({scope}, RK4 at h = {h:g} s; {len(bounds)} gain end(s)); {how}")
+             f"({scope}, RK4 at h = {h:g} s; {len(bounds)} gain end(s)); {how}; frozen "
+             f"configurations: {cover.describe()}")
     if not stable and bound.gain_at_worst >= 2.0:
         reason = (f"the model's own gain reaches 2 ({bound.gain_at_worst:.4g} at "
-                  f"{bound.omega_rad_s:.3g} rad/s): at the worst configuration the frozen model "
-                  f"itself is not monotone with this step; {where}")
+                  f"{bound.omega_rad_s:.3g} rad/s): at the worst configuration covered the "
+                  f"frozen model itself is not monotone with this step; {where}")
     elif not stable:
         reason = (f"the sampled loop is not stable for every rho, P_1 vanishes on the unit "
                   f"circle, or the model's own gain reaches 2 on a cell; {where}")
@@ -806,25 +943,29 @@ def plant_symbol_analysis(
         reason = (f"{where} < 1 - margin = {1.0 - marg:g}: the plant keeps at least "
                   f"{1.0 - bound.upper:.3g} of the model's contraction at every frequency; "
                   "monotone in the W-norm for the long-horizon operator at every frozen "
-                  "configuration; the finite trial is not covered")
+                  "configuration covered; the finite trial is not covered")
     else:
         reason = f"{where} >= 1 - margin = {1.0 - marg:g}"
         if bound.growth_per_trial is not None:
             reason += (f": on the plant the error near {bound.omega_rad_s:.3g} rad/s grows by "
                        f"{bound.growth_per_trial:.6g} per trial (long horizon)")
     return PlantSymbolAnalysis(**base, analysed=True, kappa=kappa, kappa_how=how, rho_range=rr,
-                               bound=bound, holds=holds, reason=reason,
+                               configurations=cover, bound=bound, holds=holds, reason=reason,
                                elapsed_s=time.perf_counter() - t0)
 
 
-def _lambda_min_range(model: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
-    """Proven [min, upper bound of max] of lambda_min(M_n(c)) over c = cos(theta2) in [-1, 1].
+def _lambda_min_range(model: tuple[np.ndarray, np.ndarray],
+                      cos_range: tuple[float, float] = (-1.0, 1.0)) -> tuple[float, float]:
+    """Proven [min, upper bound of max] of lambda_min(M_n(c)) over c = cos(theta2) in
+    ``cos_range``.
 
-    lambda_min is concave in c (M_n affine in c), so its minimum is at c = +-1; its maximum is
-    at most the largest value on a grid plus its Lipschitz constant ||M_1||_2 times half the
-    spacing (Weyl's inequality)."""
+    lambda_min is concave in c (M_n affine in c), so its minimum is at an end of the range;
+    its maximum is at most the largest value on a grid plus its Lipschitz constant ||M_1||_2
+    times half the spacing (Weyl's inequality). The default range gives today's grid of
+    [-1, 1] exactly."""
     M0, M1 = model
-    c = np.linspace(-1.0, 1.0, 201)
+    c_lo, c_hi = (float(v) for v in cos_range)
+    c = np.linspace(c_lo, c_hi, 201)
     lam = np.array([eigh(M0 + ci * M1, eigvals_only=True)[0] for ci in c])
     lip = float(np.linalg.norm(M1, 2))
     return float(min(lam[0], lam[-1])), float(lam.max() + lip * 0.5 * (c[1] - c[0]))
