@@ -614,6 +614,49 @@ def test_a_gradient_step_refused_at_every_configuration_is_proven_on_the_trials_
     assert max(np.linalg.norm(Wl, 2) for Wl, _, _ in sym) > 1.5
 
 
+def test_a_norm_optimal_plant_refused_at_every_configuration_is_proven_on_the_trials_cover():
+    """The norm-optimal law had the same weakness through the rho range: a plant whose first
+    link is 0.3 x the model's (mass and inertia) has rho up to 2.23 at cos theta2 = 1, never
+    visited, and is refused over every configuration (g = 1); over the trial's cover rho is at
+    most 2.08 (dense sampling of the cover agrees) and the condition is proven (the
+    simulator converges, docs/learning.md)."""
+    import dataclasses
+
+    from scipy.linalg import eigh
+
+    from rcopt.law_comparison import trial_cover
+    from rcopt.learning.plant_symbol import STATUS, plant_symbol_condition, relative_symbol
+    from rcopt.plant_ilc import inertia_matrices
+    from rcopt.trial import trial_setup
+
+    spec = _painting("norm-optimal", relaxation_final=1.0)
+    r = spec.robot
+    spec = dataclasses.replace(spec, plant=dataclasses.replace(
+        spec.plant, masses=(0.3 * r.masses[0], r.masses[1]),
+        inertias=(0.3 * r.inertias[0], r.inertias[1])))
+    cover = trial_cover(trial_setup(spec))
+    opts = {"q_e": [1.0, 1.0], "r": [1e-12, 1e-12], "s": [0.0, 0.0], "relaxation": [1.0]}
+    trial = plant_symbol_condition(spec, "norm-optimal", configurations=cover, **opts)
+    assert trial.status == STATUS and trial.holds and trial.value < 1.0 - 1e-3
+    rr = trial.details.rho_range
+    assert rr.cos_range == cover.cos_range
+    p = spec.plant.resolved(r)
+    M0, M1 = inertia_matrices(r.masses, r.lengths, r.com or r.lengths, r.inertias)
+    P0, P1 = inertia_matrices(p["masses"], p["lengths"], p["com"], p["inertias"])
+    rho = np.array([eigh(M0 + c * M1, P0 + c * P1, eigvals_only=True)
+                    for c in np.linspace(*cover.cos_range, 401)])
+    assert rr.rho_min - 1e-12 <= rho.min() <= rr.rho_min + 1e-12  # exact to rounding
+    assert rr.rho_max - 1e-12 <= rho.max() <= rr.rho_max + 1e-12
+    # at cos theta2 = 1 (outside the cover) the sampled symbol exceeds 1: no bound over every
+    # configuration can hold (plant_symbol_condition without the cover refuses, 6.63)
+    outside = float(eigh(M0 + M1, P0 + P1, eigvals_only=True).max())
+    assert outside > rr.rho_max + 0.1
+    lam = float(np.linalg.eigvalsh(M0 + M1)[0])
+    w = np.geomspace(1.0, np.pi / 1e-3, 2000)
+    sigma = relative_symbol(w, outside, kappa_scale=1.0, kappa_floor=1e-12 * lam**2, **LOOP)
+    assert sigma.max() > 1.0
+
+
 def test_a_first_trial_that_leaves_the_cover_falls_back_to_every_configuration():
     """A plant 20 x the model tracks so badly that its first trial leaves the reference's
     cover: the condition is then proven over every configuration, and says why."""
@@ -658,6 +701,53 @@ def test_the_simulator_follows_the_plant_symbol_verdict():
             predicted = cond.details.bound.growth_per_trial
             measured = (rms[-1] / rms[-11]) ** 0.1
             assert 1.0 < predicted and measured == pytest.approx(predicted, rel=0.05)
+
+
+@pytest.mark.slow
+def test_the_simulator_follows_the_verdict_on_the_trials_cover():
+    """Gradient phi = 1.5 on a plant 0.6 x the model, proven on the trial's cover (refused
+    over every configuration): the simulator converges without a rise and its first and last
+    trials stay in the cover. A plant 20 x the model (its first trial leaves the cover: every
+    configuration is proven instead) is refused, and the simulator diverges. The norm-optimal
+    case refused before and proven now converges."""
+    from rcopt.errors import DivergenceError
+    from rcopt.law_comparison import plant_condition, trial_cover
+    from rcopt.simulation import learning_law, simulate
+    from rcopt.trial import trial_setup
+
+    for phi, scale in ((1.5, 0.6), (1.0, 20.0)):
+        spec = _painting(step_fraction=phi, plant_scale=scale)
+        setup = trial_setup(spec)
+        law = learning_law(setup, "gradient")
+        cond = plant_condition(law, setup)
+        try:
+            sim = simulate(spec, setup=setup, iterations=40, progress=False, law=law)
+            rms, diverged = sim.rms_rad, False
+        except DivergenceError as err:
+            sim, rms, diverged = None, err.result.rms_rad, True  # type: ignore[attr-defined]
+        if scale == 0.6:
+            assert cond.holds and cond.details.configurations.cos_range != (-1.0, 1.0)
+            assert not diverged and np.all(np.diff(rms) < 0) and rms[-1] < 0.5 * rms[0]
+            cover = trial_cover(setup)
+            assert np.all(cover.contains(sim.first.q)) and np.all(cover.contains(sim.last.q))
+        else:
+            assert not cond.holds and cond.details.configurations.cos_range == (-1.0, 1.0)
+            assert diverged or rms[-1] > 10.0 * rms.min()
+    # the norm-optimal law with g = 1 on a plant whose first link is 0.3 x the model's:
+    # refused over every configuration, proven on the trial's cover; it converges
+    import dataclasses
+
+    spec = _painting("norm-optimal", relaxation_final=1.0)
+    r = spec.robot
+    spec = dataclasses.replace(spec, plant=dataclasses.replace(
+        spec.plant, masses=(0.3 * r.masses[0], r.masses[1]),
+        inertias=(0.3 * r.inertias[0], r.inertias[1])))
+    setup = trial_setup(spec)
+    law = learning_law(setup, "norm-optimal")
+    assert plant_condition(law, setup).holds
+    assert not plant_condition(law, setup, configurations="every").holds
+    rms = simulate(spec, setup=setup, iterations=40, progress=False, law=law).rms_rad
+    assert np.all(np.diff(rms) < 0) and rms[-1] < 1e-3 * rms[0]
 
 
 def test_plant_condition_keeps_the_lanczos_estimate_as_a_method():
