@@ -56,6 +56,7 @@ from rcopt.trial import TrialSetup, trial_setup
 
 __all__ = [
     "LEVELS_RAD",
+    "MODEL_CHECK_ITERATIONS",
     "LawRun",
     "LawComparison",
     "parse_laws",
@@ -71,6 +72,13 @@ __all__ = [
 
 #: RMS error levels (rad) whose first trial the comparison reports.
 LEVELS_RAD = (1e-5, 1e-6)
+
+#: Least power iterations of the gradient law's step bound in :func:`law_conditions` (the law's
+#: own ``norm_iterations`` when larger). The upper bound holds except with probability 1e-3 by
+#: the Kuczynski-Wozniakowski factor, which at painting's size (12 002) is 1.49 after 30
+#: iterations and 1.12 after 100 (:func:`rcopt.learning.power_method_upper_factor`): with 30 a
+#: step fraction above 2 / 1.49 = 1.34 could not pass, with 100 up to 1.78 can.
+MODEL_CHECK_ITERATIONS = 100
 
 
 def parse_laws(text: str) -> tuple[str, ...]:
@@ -329,7 +337,10 @@ def law_conditions(
       :math:`\hat\sigma` the power-method estimate of :math:`\lVert G\rVert_2` on the
       nominal model's trial, and the bound :math:`\beta\lVert G\rVert^2 < 2` (monotone on the
       model): it holds as long as :math:`\lVert G\rVert < \hat\sigma\sqrt{2/\phi}`; the
-      estimate is a lower bound whose last relative change is reported.
+      estimate is a lower bound whose last relative change is reported, and the law's own
+      analysis (:func:`rcopt.learning.analysis.gradient_convergence`) makes it an upper bound
+      with failure probability 1e-3 from at least :data:`MODEL_CHECK_ITERATIONS` power
+      iterations.
     - ``"norm-optimal"``: the Amann-Owens property (the error norm does not increase on the
       model) needs R + S > 0 (checked at load) and S = 0; the contraction along the top
       singular direction, :math:`r/(r + q\hat\sigma^2)`, is reported.
@@ -380,7 +391,8 @@ def law_conditions(
         # with a stated failure probability for the fixed step, phi < 2 for a line search
         conv = gradient_convergence(
             phi / est.norm**2, JacobianOperator.from_trial_map(law.trial_map, pt, np.zeros(shape)),
-            step_rule=law.step_rule, step_fraction=phi, iterations=law.norm_iterations,
+            step_rule=law.step_rule, step_fraction=phi,
+            iterations=max(law.norm_iterations, MODEL_CHECK_ITERATIONS),
             preconditioned=law.preconditioner is not None, adjoint_around=law.adjoint_around)
         holds = bool(est.norm > 0 and 0 < phi < 2 and conv.holds)
         fixed = law.step_rule == "norm"

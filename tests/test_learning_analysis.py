@@ -770,3 +770,25 @@ def test_plant_condition_keeps_the_lanczos_estimate_as_a_method():
     assert sym.status == "proven (long-horizon symbol)" and sym.holds
     with pytest.raises(InputError, match="method"):
         plant_condition(law, setup, method="svd")
+
+
+@pytest.mark.slow
+def test_verify_checks_a_gradient_step_of_one_and_a_half_on_the_plant_it_converges_on():
+    """painting with the gradient law, phi = 1.5 and a plant 0.6 x the model (200 trials
+    without a rise, docs/learning.md): every condition rcopt verify checks holds, the model's
+    step bound (estimated, 100 power iterations: Kuczynski-Wozniakowski factor 1.12; 1.49
+    after 30 would put it at 2.24 > 2) and the plant's (proven on the trial's cover)."""
+    from rcopt.law_comparison import MODEL_CHECK_ITERATIONS, law_conditions
+    from rcopt.learning import power_method_upper_factor
+    from rcopt.trial import trial_setup
+
+    spec = _painting(step_fraction=1.5, plant_scale=0.6)
+    setup = trial_setup(spec)
+    cond = law_conditions(spec, setup=setup)
+    model, plant = cond.conditions
+    assert model.status == "estimated" and model.holds and model.value < 2.0
+    assert plant.status == "proven (long-horizon symbol)" and plant.holds
+    assert cond.holds
+    m = 2 * (setup.n_steps + 1)
+    assert 1.5 * power_method_upper_factor(m, 29, 1e-3) > 2.0  # 30 iterations: refused
+    assert 1.5 * power_method_upper_factor(m, MODEL_CHECK_ITERATIONS - 1, 1e-3) < 2.0
