@@ -465,23 +465,29 @@ def trial_cover(setup: TrialSetup, *, margin_rad: float = COVER_MARGIN_RAD
 
 
 def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup) -> ConfigurationCover:
-    """``cover`` if the plant's first trial (u_l = 0, the nominal draws) stays in it at every
-    sample, with that said in its label; else every configuration, with the reason.
+    """``cover`` if the plant's first trial (u_l = 0, the nominal draws) stays in it, with
+    that said in its label; else every configuration, with the reason.
 
-    The rollout runs on CasADi's virtual machine (about a second at N = 6 000, nothing to
-    compile; the same states as the compiled rollout to rounding)."""
+    Checked at every sample with the radius the arm moves between samples, half a sample
+    time at the trial's largest theta2 rate. The rollout runs on CasADi's virtual machine
+    (about a second at N = 6 000, nothing to compile; the same states as the compiled
+    rollout to rounding)."""
     if cover.cos_range == (-1.0, 1.0):
         return cover
-    shape = (setup.n_steps + 1, setup.n_joints)
+    n = setup.n_joints
+    shape = (setup.n_steps + 1, n)
     tm_p = TrialMap(plant_rollout(setup), backend="vm")
     pt_p = TrialPoint(x0=setup.x0, d=np.zeros(shape), stages=setup.stages, params=setup.params)
-    q = tm_p.states(pt_p, np.zeros(shape))[:, : setup.n_joints]
+    x = tm_p.states(pt_p, np.zeros(shape))
+    q = x[:, :n]
     e2 = float(np.max(np.abs(setup.q_r[:, 1] - q[:, 1])))
-    inside = cover.contains(q)
+    radius = 0.5 * setup.sample_time_s * float(np.max(np.abs(x[:, n + 1])))
+    inside = cover.contains(q, radius)
     if np.all(inside):
         return dataclasses.replace(cover, label=(
             f"{cover.label}; the plant's first trial (u_l = 0) stays in it (largest theta2 "
-            f"error {e2:.3g} rad, every sample); later trials are not checked"))
+            f"error {e2:.3g} rad; every sample, {radius:.2g} rad around it); later trials "
+            "are not checked"))
     k = int(np.flatnonzero(~inside)[0])
     return dataclasses.replace(every_configuration(), label=(
         f"every configuration: the plant's first trial (u_l = 0) leaves the trial's cover "

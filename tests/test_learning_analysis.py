@@ -585,6 +585,7 @@ def test_a_gradient_step_refused_at_every_configuration_is_proven_on_the_trials_
     W-norm contraction at configurations across the cover, and at cos theta2 = 1 the frozen
     model's own symbol grows: the configuration-wide extreme is what refused it."""
     from rcopt.law_comparison import plant_condition
+    from rcopt.learning import operator_norm
     from rcopt.learning.plant_symbol import STATUS
     from rcopt.plant_ilc import inertia_matrices
     from rcopt.simulation import learning_law
@@ -593,7 +594,12 @@ def test_a_gradient_step_refused_at_every_configuration_is_proven_on_the_trials_
     spec = _painting(step_fraction=1.5, plant_scale=0.6)
     setup = trial_setup(spec)
     law = learning_law(setup, "gradient", backend="vm")
-    est = law.jacobian_norm(law.point(None), np.zeros((setup.n_steps + 1, 2)))
+    # the law's beta = phi / ||G||^2 from the power method (as GradientILC.jacobian_norm, to
+    # 1 % instead of 0.1 %: the gains below are 6 % and 43 % from 2)
+    tm, pt, u0 = law.trial_map, law.point(None), np.zeros((setup.n_steps + 1, 2))
+    x = tm.states(pt, u0)
+    est = operator_norm(lambda v: tm.jvp_at_states(pt, u0, x, v), lambda w: tm.vjp(pt, u0, w),
+                        u0.shape, iterations=30, rtol=1e-2, seed=law.seed)
     beta = 1.5 / est.norm**2
     every = plant_condition(law, setup, step_size=beta, configurations="every")
     trial = plant_condition(law, setup, step_size=beta)
@@ -792,3 +798,26 @@ def test_verify_checks_a_gradient_step_of_one_and_a_half_on_the_plant_it_converg
     m = 2 * (setup.n_steps + 1)
     assert 1.5 * power_method_upper_factor(m, 29, 1e-3) > 2.0  # 30 iterations: refused
     assert 1.5 * power_method_upper_factor(m, MODEL_CHECK_ITERATIONS - 1, 1e-3) < 2.0
+
+
+def test_the_cover_contains_a_configuration_with_its_radius_exactly():
+    """ConfigurationCover.contains with a radius: every theta2 within it must be covered
+    (the exact range of cos over the interval), including where cos has its extremum
+    inside the interval; against dense sampling."""
+    from rcopt.learning.plant_symbol import ConfigurationCover
+
+    c = ConfigurationCover(theta2_min_rad=-0.5, theta2_max_rad=0.3, cos_range=(0.877, 0.99),
+                           margin_rad=0.0, label="test")
+    rng = np.random.default_rng(7)
+    th = np.concatenate([rng.uniform(-1.0, 1.0, 400), [0.0, 0.05, -0.2]])
+    q = np.stack([np.zeros_like(th), th], axis=1)
+    for r in (0.0, 0.02, 0.2):
+        got = c.contains(q, r)
+        dense = np.cos(th[:, None] + np.linspace(-r, r, 2001)[None])
+        want = (dense.min(axis=1) >= 0.877 - 1e-12) & (dense.max(axis=1) <= 0.99 + 1e-12)
+        np.testing.assert_array_equal(got, want)
+    # both ends of [-0.2, 0.2] are covered, its inside is not: cos reaches 1 at theta2 = 0
+    assert c.contains(np.array([[0.0, -0.2], [0.0, 0.2]])).all()
+    assert not c.contains(np.array([0.0, 0.0]), 0.2)
+    with pytest.raises(InputError, match="radius_rad"):
+        c.contains(q, -1.0)

@@ -200,12 +200,21 @@ class ConfigurationCover:
     label: str
     """What the cover is, in words."""
 
-    def contains(self, q: Any) -> np.ndarray:
+    def contains(self, q: Any, radius_rad: float = 0.0) -> np.ndarray:
         r"""Whether each configuration of ``q`` (shape (..., 2), rad) is covered, i.e. its
-        :math:`\cos\theta_2` lies in :attr:`cos_range` (1e-12 of rounding allowed)."""
-        c = np.cos(np.asarray(q, dtype=float)[..., 1])
+        :math:`\cos\theta_2` lies in :attr:`cos_range` (1e-12 of rounding allowed); with
+        ``radius_rad`` > 0, whether every theta2 within that distance of it is (the exact
+        range of cos over :math:`[\theta_2 - r, \theta_2 + r]`, as :func:`reference_cover`).
+        """
+        th = np.asarray(q, dtype=float)[..., 1]
+        r = check_scalar("radius_rad", radius_rad, nonnegative=True)
+        a, b = th - r, th + r
+        c_lo, c_hi = np.minimum(np.cos(a), np.cos(b)), np.maximum(np.cos(a), np.cos(b))
+        two_pi = 2.0 * math.pi
+        c_hi = np.where(np.floor(b / two_pi) * two_pi >= a, 1.0, c_hi)  # a multiple of 2 pi
+        c_lo = np.where(np.floor((b - math.pi) / two_pi) * two_pi + math.pi >= a, -1.0, c_lo)
         lo, hi = self.cos_range
-        return (c >= lo - 1e-12) & (c <= hi + 1e-12)
+        return (c_lo >= lo - 1e-12) & (c_hi <= hi + 1e-12)
 
     def describe(self) -> str:
         """The interval and the range of cos in one phrase."""
@@ -850,7 +859,9 @@ def plant_symbol_analysis(
     configurations : ConfigurationCover, optional
         The frozen configurations proven (the rho range and the range of
         :math:`\lambda_{\min}(M_n)` are taken over its :math:`\cos\theta_2` range); default
-        :func:`every_configuration`. :func:`reference_cover` gives a trial's.
+        :func:`every_configuration`. :func:`reference_cover` gives a trial's; whether the
+        trials (of every plant of ``scope``) stay in it is the caller's to check
+        (:func:`rcopt.law_comparison.plant_condition` checks the plant's first trial).
     margin, accuracy : float
         As :func:`rcopt.plant_ilc.plant_ilc_analysis` (margin > accuracy).
     slack : float
