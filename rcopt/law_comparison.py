@@ -464,34 +464,42 @@ def trial_cover(setup: TrialSetup, *, margin_rad: float = COVER_MARGIN_RAD
     return reference_cover(q, dq, 0.5 * setup.sample_time_s, margin_rad=margin_rad)
 
 
-def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup) -> ConfigurationCover:
-    """``cover`` if the plant's first trial (u_l = 0, the nominal draws) stays in it, with
-    that said in its label; else every configuration, with the reason.
+def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup,
+                    model: tuple[TrialMap, TrialPoint] | None = None) -> ConfigurationCover:
+    """``cover`` if the plant's first trial (u_l = 0, the nominal draws) stays in it, and the
+    model's trial at ``model`` (the trial map and point the law linearises around, u_l = 0)
+    too, with that said in its label; else every configuration, with the reason.
 
     Checked at every sample with the radius the arm moves between samples, half a sample
-    time at the trial's largest theta2 rate. The rollout runs on CasADi's virtual machine
-    (about a second at N = 6 000, nothing to compile; the same states as the compiled
-    rollout to rounding)."""
+    time at the trial's largest theta2 rate. The plant's rollout runs on CasADi's virtual
+    machine (about a second at N = 6 000, nothing to compile; the same states as the
+    compiled rollout to rounding); the model's on the law's own trial map."""
     if cover.cos_range == (-1.0, 1.0):
         return cover
     n = setup.n_joints
     shape = (setup.n_steps + 1, n)
+    u0 = np.zeros(shape)
     tm_p = TrialMap(plant_rollout(setup), backend="vm")
     pt_p = TrialPoint(x0=setup.x0, d=np.zeros(shape), stages=setup.stages, params=setup.params)
-    x = tm_p.states(pt_p, np.zeros(shape))
-    q = x[:, :n]
-    e2 = float(np.max(np.abs(setup.q_r[:, 1] - q[:, 1])))
-    radius = 0.5 * setup.sample_time_s * float(np.max(np.abs(x[:, n + 1])))
-    inside = cover.contains(q, radius)
-    if np.all(inside):
-        return dataclasses.replace(cover, label=(
-            f"{cover.label}; the plant's first trial (u_l = 0) stays in it (largest theta2 "
-            f"error {e2:.3g} rad; every sample, {radius:.2g} rad around it); later trials "
-            "are not checked"))
-    k = int(np.flatnonzero(~inside)[0])
-    return dataclasses.replace(every_configuration(), label=(
-        f"every configuration: the plant's first trial (u_l = 0) leaves the trial's cover "
-        f"({cover.describe()}) at t = {setup.t[k]:.3g} s (largest theta2 error {e2:.3g} rad)"))
+    runs = [("the plant's first trial (u_l = 0)", tm_p.states(pt_p, u0))]
+    if model is not None:
+        runs.append(("the model's trial the law linearises around (u_l = 0)",
+                     model[0].states(model[1], u0)))
+    said = []
+    for what, x in runs:
+        q = x[:, :n]
+        e2 = float(np.max(np.abs(setup.q_r[:, 1] - q[:, 1])))
+        radius = 0.5 * setup.sample_time_s * float(np.max(np.abs(x[:, n + 1])))
+        inside = cover.contains(q, radius)
+        if not np.all(inside):
+            k = int(np.flatnonzero(~inside)[0])
+            return dataclasses.replace(every_configuration(), label=(
+                f"every configuration: {what} leaves the trial's cover ({cover.describe()}) at "
+                f"t = {setup.t[k]:.3g} s (largest theta2 error {e2:.3g} rad)"))
+        said.append(f"{what} (largest theta2 error {e2:.3g} rad)")
+    return dataclasses.replace(cover, label=(
+        f"{cover.label}; " + " and ".join(said) + " stay in it (every sample, with the motion "
+        "between samples); later trials are not checked"))
 
 
 def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
@@ -538,9 +546,9 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
         The frozen configurations ``"symbol"`` proves: the trial's (:func:`trial_cover`: the
         reference's theta2 range :data:`~rcopt.learning.plant_symbol.COVER_MARGIN_RAD`
         wider on each side, which holds every configuration of a trial whose theta2 tracking
-        error stays below that margin; the plant's first trial is run, u_l = 0, and where it
-        leaves the cover every configuration is proven instead) or every configuration of
-        the arm (``"every"``).
+        error stays below that margin; the plant's first trial and the model's trial the law
+        linearises around are run, u_l = 0, and where one leaves the cover every
+        configuration is proven instead) or every configuration of the arm (``"every"``).
 
     Returns
     -------
@@ -568,8 +576,14 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
         else:
             opts = {"q_e": law.q_e, "r": law.r, "s": law.s,
                     "relaxation": law.schedule.fractions}
-        cover = (_first_trial_in(trial_cover(setup), setup) if configurations == "trial"
-                 else every_configuration())
+        if name == "gradient":
+            around = (law.trial_map, law.point(None))
+        else:
+            zeros = np.zeros((setup.n_steps + 1, setup.n_joints))
+            around = (law.solver.trial_map, TrialPoint(x0=law.x0, d=zeros, stages=law.stages,
+                                                       params=law.params))
+        cover = (_first_trial_in(trial_cover(setup), setup, around)
+                 if configurations == "trial" else every_configuration())
         sym = plant_symbol_condition(setup.spec, name, configurations=cover, **opts)
         if sym.status != "not analysed":
             return dataclasses.replace(sym, reason=f"{sym.reason}; {time.perf_counter() - t0:.3g}"

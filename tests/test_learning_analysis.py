@@ -608,7 +608,9 @@ def test_a_gradient_step_refused_at_every_configuration_is_proven_on_the_trials_
     assert trial.holds and trial.value < trial.limit == 1.0 - 1e-3
     assert trial.details.kappa < 2.0 < every.details.kappa
     cover = trial.details.configurations
-    assert "first trial (u_l = 0) stays in it" in cover.label and cover.describe() in trial.reason
+    assert "first trial (u_l = 0) (largest theta2 error" in cover.label
+    assert "model's trial the law linearises around" in cover.label
+    assert cover.describe() in trial.reason
     r, p = spec.robot, spec.plant.resolved(spec.robot)
     M0, M1 = inertia_matrices(r.masses, r.lengths, r.com or r.lengths, r.inertias)
     P0, P1 = inertia_matrices(p["masses"], p["lengths"], p["com"], p["inertias"])

@@ -103,8 +103,9 @@ those: the configuration-wide extremes (:math:`\lambda_{\min}(M_n)` at
 soundness where the arm never goes there. :func:`reference_cover` gives the interval of
 theta2 that holds every configuration of a trial whose theta2 tracking error stays below a
 margin (0.1 rad, :data:`COVER_MARGIN_RAD`); :func:`rcopt.law_comparison.plant_condition` uses
-it for the trial's reference after checking that the plant's first trial stays in it (else
-every configuration, :func:`every_configuration`, the default here). Both the rho range and
+it for the trial's reference after checking that the plant's first trial and the model's
+trial the law linearises around stay in it (else every configuration,
+:func:`every_configuration`, the default here). Both the rho range and
 the gain's range are taken over the cover's :math:`\cos\theta_2` range, independently (a box:
 conservative, sound). Not
 covered: the finite horizon (the adjoint is anti-causal, so the trial's :math:`G_pG^T` is the
