@@ -586,8 +586,8 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
                  if configurations == "trial" else every_configuration())
         sym = plant_symbol_condition(setup.spec, name, configurations=cover, **opts)
         if sym.status != "not analysed":
-            return dataclasses.replace(sym, reason=f"{sym.reason}; {time.perf_counter() - t0:.3g}"
-                                       " s in all")
+            return dataclasses.replace(sym, reason=f"{sym.reason}; "
+                                       f"{time.perf_counter() - t0:.3g} s in all")
     n, N = setup.n_joints, setup.n_steps
     shape = (N + 1, n)
     u0 = np.zeros(shape)

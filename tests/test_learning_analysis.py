@@ -8,6 +8,8 @@ the verdict of the analysis is checked against the iteration itself.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from test_learning import LinearRollout
@@ -510,6 +512,8 @@ def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
     assert ok.status == STATUS and ok.holds and ok.scope == "plant of the file"
     assert ok.value < ok.limit == 1.0 - 1e-3
     assert "the finite trial is not covered" in ok.reason
+    # the comparison with 1 - margin follows the bound it compares, not the gain after it
+    assert re.match(r"sup sigma <= [0-9.]+ < 1 - margin = 0\.999: ", ok.reason), ok.reason
     r = spec.robot
     light = dataclasses.replace(spec, plant=dataclasses.replace(
         spec.plant, masses=tuple(0.4 * m for m in r.masses),
@@ -518,6 +522,7 @@ def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
     assert bad.status == STATUS and not bad.holds
     growth = bad.details.bound.growth_per_trial
     assert 1.2 < growth < 1.35 and "grows by" in bad.reason
+    assert re.match(r"sup sigma <= [0-9.]+ >= 1 - margin = 0\.999: on the plant", bad.reason)
     # a gradient step whose frozen gain reaches 2 at the worst configuration is refused
     big = plant_symbol_condition(spec, "gradient", step_size=2.2 * 2.39853**2 / 0.01**2)
     assert big.status == STATUS and not big.holds and "gain reaches 2" in big.reason

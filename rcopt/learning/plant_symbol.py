@@ -939,11 +939,14 @@ def plant_symbol_analysis(
     bound = max(bounds, key=lambda b: (b.upper, b.lower))
     stable = all(b.stable for b in bounds)
     holds = bool(stable and bound.upper < 1.0 - marg)
-    where = (f"sup sigma <= {bound.upper:.6f} (attained {bound.lower:.6f} at "
-             f"{bound.omega_rad_s:.4g} rad/s, rho = {bound.rho:.4f}, gain "
-             f"{bound.gain_at_worst:.3g}) over rho in [{rr.rho_min:.4f}, {rr.rho_max:.4f}] "
-             f"({scope}, RK4 at h = {h:g} s; {len(bounds)} gain end(s)); {how}; frozen "
-             f"configurations: {cover.describe()}")
+    # the comparison with 1 - margin follows the bound it compares (not the details after it)
+    head = f"sup sigma <= {bound.upper:.6f}"
+    detail = (f"(attained {bound.lower:.6f} at "
+              f"{bound.omega_rad_s:.4g} rad/s, rho = {bound.rho:.4f}, gain "
+              f"{bound.gain_at_worst:.3g}) over rho in [{rr.rho_min:.4f}, {rr.rho_max:.4f}] "
+              f"({scope}, RK4 at h = {h:g} s; {len(bounds)} gain end(s)); {how}; frozen "
+              f"configurations: {cover.describe()}")
+    where = f"{head} {detail}"
     if not stable and bound.gain_at_worst >= 2.0:
         reason = (f"the model's own gain reaches 2 ({bound.gain_at_worst:.4g} at "
                   f"{bound.omega_rad_s:.3g} rad/s): at the worst configuration covered the "
@@ -952,15 +955,16 @@ def plant_symbol_analysis(
         reason = (f"the sampled loop is not stable for every rho, P_1 vanishes on the unit "
                   f"circle, or the model's own gain reaches 2 on a cell; {where}")
     elif holds:
-        reason = (f"{where} < 1 - margin = {1.0 - marg:g}: the plant keeps at least "
+        reason = (f"{head} < 1 - margin = {1.0 - marg:g}: the plant keeps at least "
                   f"{1.0 - bound.upper:.3g} of the model's contraction at every frequency; "
                   "monotone in the W-norm for the long-horizon operator at every frozen "
-                  "configuration covered; the finite trial is not covered")
+                  f"configuration covered; the finite trial is not covered; {detail}")
     else:
-        reason = f"{where} >= 1 - margin = {1.0 - marg:g}"
+        reason = f"{head} >= 1 - margin = {1.0 - marg:g}"
         if bound.growth_per_trial is not None:
             reason += (f": on the plant the error near {bound.omega_rad_s:.3g} rad/s grows by "
                        f"{bound.growth_per_trial:.6g} per trial (long horizon)")
+        reason += f"; {detail}"
     return PlantSymbolAnalysis(**base, analysed=True, kappa=kappa, kappa_how=how, rho_range=rr,
                                configurations=cover, bound=bound, holds=holds, reason=reason,
                                elapsed_s=time.perf_counter() - t0)
@@ -997,4 +1001,4 @@ def plant_symbol_condition(spec: ProblemSpec, law: str, **options: Any) -> LawCo
         return _result(law, cond, math.nan, 1.0 - a.margin, scope, "not analysed", a.reason,
                        details=a)
     return _result(law, cond, a.bound.upper, 1.0 - a.margin, scope, STATUS,
-                   f"{a.reason}; {a.elapsed_s:.3g} s", holds=a.holds, details=a)
+                   f"{a.reason}; the bound in {a.elapsed_s:.3g} s", holds=a.holds, details=a)
