@@ -43,13 +43,20 @@ from rcopt.learning.analysis import (
     norm_optimal_convergence,
     norm_optimal_plant_convergence,
 )
-from rcopt.learning.plant_symbol import plant_symbol_condition
+from rcopt.learning.plant_symbol import (
+    COVER_MARGIN_RAD,
+    ConfigurationCover,
+    every_configuration,
+    plant_symbol_condition,
+    reference_cover,
+)
 from rcopt.problem import LAWS, ProblemSpec
 from rcopt.simulation import SimulationResult, learning_law, plant_rollout, simulate
 from rcopt.trial import TrialSetup, trial_setup
 
 __all__ = [
     "LEVELS_RAD",
+    "MODEL_CHECK_ITERATIONS",
     "LawRun",
     "LawComparison",
     "parse_laws",
@@ -60,10 +67,18 @@ __all__ = [
     "LawConditions",
     "law_conditions",
     "plant_condition",
+    "trial_cover",
 ]
 
 #: RMS error levels (rad) whose first trial the comparison reports.
 LEVELS_RAD = (1e-5, 1e-6)
+
+#: Least power iterations of the gradient law's step bound in :func:`law_conditions` (the law's
+#: own ``norm_iterations`` when larger). The upper bound holds except with probability 1e-3 by
+#: the Kuczynski-Wozniakowski factor, which at painting's size (12 002) is 1.49 after 30
+#: iterations and 1.12 after 100 (:func:`rcopt.learning.power_method_upper_factor`): with 30 a
+#: step fraction above 2 / 1.49 = 1.34 could not pass, with 100 up to 1.78 can.
+MODEL_CHECK_ITERATIONS = 100
 
 
 def parse_laws(text: str) -> tuple[str, ...]:
@@ -322,14 +337,18 @@ def law_conditions(
       :math:`\hat\sigma` the power-method estimate of :math:`\lVert G\rVert_2` on the
       nominal model's trial, and the bound :math:`\beta\lVert G\rVert^2 < 2` (monotone on the
       model): it holds as long as :math:`\lVert G\rVert < \hat\sigma\sqrt{2/\phi}`; the
-      estimate is a lower bound whose last relative change is reported.
+      estimate is a lower bound whose last relative change is reported, and the law's own
+      analysis (:func:`rcopt.learning.analysis.gradient_convergence`) makes it an upper bound
+      with failure probability 1e-3 from at least :data:`MODEL_CHECK_ITERATIONS` power
+      iterations.
     - ``"norm-optimal"``: the Amann-Owens property (the error norm does not increase on the
       model) needs R + S > 0 (checked at load) and S = 0; the contraction along the top
       singular direction, :math:`r/(r + q\hat\sigma^2)`, is reported.
 
     For either, the condition on the plant of the file (:func:`plant_condition`): proven for
-    the long-horizon operator of the frozen loop at every configuration
-    (:mod:`rcopt.learning.plant_symbol`, status "proven (long-horizon symbol)": shown, with
+    the long-horizon operator of the frozen loop at every configuration of the trial's cover
+    (:func:`trial_cover`; :mod:`rcopt.learning.plant_symbol`, status "proven (long-horizon
+    symbol)": shown, with
     its margin, but it does not certify the finite trial), or, where that analysis does not
     cover the loop, the Lanczos estimate at the trial's size (a lower bound of the norm, so
     shown but never certifying). Not checked: the linearisation around later trials.
@@ -348,10 +367,11 @@ def law_conditions(
             step = law.step_fraction / est0.norm**2
     plant_cond = plant_condition(law, setup, backend=backend, step_size=step)
     if plant_cond.status == "proven (long-horizon symbol)":
+        cover = plant_cond.details.configurations
         first = ("the finite horizon of the trial on the plant: the plant condition is proven "
                  "for the long-horizon (bi-infinite) operator of the frozen loop, at every "
-                 "configuration, not for the N-sample trial nor along the moving arm "
-                 "(rcopt.learning.plant_symbol)")
+                 f"configuration of its cover ({cover.describe()}), not for the N-sample "
+                 "trial nor along the moving arm (rcopt.learning.plant_symbol)")
     else:
         first = ("a proven bound of the condition on the plant (the update's map with the "
                  "plant's trial map G_p in place of the model's G): it is estimated (a Lanczos "
@@ -360,6 +380,9 @@ def law_conditions(
         first,
         "the linearisation around later trials (checked at u_l = 0 without disturbance)",
     )
+    if plant_cond.status == "proven (long-horizon symbol)" and cover.margin_rad > 0:
+        not_checked += (f"that the trials after the first stay in the plant condition's cover "
+                        f"(theta2 error below {cover.margin_rad:g} rad)",)
     if isinstance(law, GradientILC):
         pt = law.point(None)
         est = est0
@@ -368,7 +391,8 @@ def law_conditions(
         # with a stated failure probability for the fixed step, phi < 2 for a line search
         conv = gradient_convergence(
             phi / est.norm**2, JacobianOperator.from_trial_map(law.trial_map, pt, np.zeros(shape)),
-            step_rule=law.step_rule, step_fraction=phi, iterations=law.norm_iterations,
+            step_rule=law.step_rule, step_fraction=phi,
+            iterations=max(law.norm_iterations, MODEL_CHECK_ITERATIONS),
             preconditioned=law.preconditioner is not None, adjoint_around=law.adjoint_around)
         holds = bool(est.norm > 0 and 0 < phi < 2 and conv.holds)
         fixed = law.step_rule == "norm"
@@ -419,9 +443,69 @@ def law_conditions(
                          conditions=(*conds, plant_cond))
 
 
+def trial_cover(setup: TrialSetup, *, margin_rad: float = COVER_MARGIN_RAD
+                ) -> ConfigurationCover:
+    """The configurations of ``setup``'s trials the plant condition covers: the reference's
+    theta2 range on the half-step grid (every RK4 stage) ``margin_rad`` wider on each side
+    (:func:`rcopt.learning.plant_symbol.reference_cover`); every configuration for an arm
+    without two joints.
+
+    Examples
+    --------
+    >>> from rcopt.problem import load_problem, problems_dir
+    >>> setup = trial_setup(load_problem(problems_dir() / "painting.toml"))
+    >>> c = trial_cover(setup)
+    >>> bool(np.all(c.contains(setup.q_r))), c.cos_range[1] < 1.0
+    (True, True)
+    """
+    if setup.n_joints != 2:
+        return every_configuration()
+    q, dq, _ = setup.reference_half
+    return reference_cover(q, dq, 0.5 * setup.sample_time_s, margin_rad=margin_rad)
+
+
+def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup,
+                    model: tuple[TrialMap, TrialPoint] | None = None) -> ConfigurationCover:
+    """``cover`` if the plant's first trial (u_l = 0, the nominal draws) stays in it, and the
+    model's trial at ``model`` (the trial map and point the law linearises around, u_l = 0)
+    too, with that said in its label; else every configuration, with the reason.
+
+    Checked at every sample with the radius the arm moves between samples, half a sample
+    time at the trial's largest theta2 rate. The plant's rollout runs on CasADi's virtual
+    machine (about a second at N = 6 000, nothing to compile; the same states as the
+    compiled rollout to rounding); the model's on the law's own trial map."""
+    if cover.cos_range == (-1.0, 1.0):
+        return cover
+    n = setup.n_joints
+    shape = (setup.n_steps + 1, n)
+    u0 = np.zeros(shape)
+    tm_p = TrialMap(plant_rollout(setup), backend="vm")
+    pt_p = TrialPoint(x0=setup.x0, d=np.zeros(shape), stages=setup.stages, params=setup.params)
+    runs = [("the plant's first trial (u_l = 0)", tm_p.states(pt_p, u0))]
+    if model is not None:
+        runs.append(("the model's trial the law linearises around (u_l = 0)",
+                     model[0].states(model[1], u0)))
+    said = []
+    for what, x in runs:
+        q = x[:, :n]
+        e2 = float(np.max(np.abs(setup.q_r[:, 1] - q[:, 1])))
+        radius = 0.5 * setup.sample_time_s * float(np.max(np.abs(x[:, n + 1])))
+        inside = cover.contains(q, radius)
+        if not np.all(inside):
+            k = int(np.flatnonzero(~inside)[0])
+            return dataclasses.replace(every_configuration(), label=(
+                f"every configuration: {what} leaves the trial's cover ({cover.describe()}) at "
+                f"t = {setup.t[k]:.3g} s (largest theta2 error {e2:.3g} rad)"))
+        said.append(f"{what} (largest theta2 error {e2:.3g} rad)")
+    return dataclasses.replace(cover, label=(
+        f"{cover.label}; " + " and ".join(said) + " stay in it (every sample, with the motion "
+        "between samples); later trials are not checked"))
+
+
 def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
                     lanczos_steps: int = 40, method: str = "symbol",
-                    step_size: float | None = None) -> LawConvergence:
+                    step_size: float | None = None,
+                    configurations: str = "trial") -> LawConvergence:
     r"""The model-based law's condition on the plant of the file.
 
     ``method = "symbol"`` (default): the proven long-horizon condition of the frozen loop,
@@ -458,6 +542,13 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
         The proven long-horizon symbol, or the Lanczos estimate at the trial's size.
     step_size : float, optional
         The gradient law's beta for ``"symbol"`` (default: from the power method).
+    configurations : {"trial", "every"}
+        The frozen configurations ``"symbol"`` proves: the trial's (:func:`trial_cover`: the
+        reference's theta2 range :data:`~rcopt.learning.plant_symbol.COVER_MARGIN_RAD`
+        wider on each side, which holds every configuration of a trial whose theta2 tracking
+        error stays below that margin; the plant's first trial and the model's trial the law
+        linearises around are run, u_l = 0, and where one leaves the cover every
+        configuration is proven instead) or every configuration of the arm (``"every"``).
 
     Returns
     -------
@@ -474,6 +565,7 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
                                    "the line-search step depends on each trial's error; the "
                                    "plant condition is analysed for the fixed-step rule only")
     check_choice("method", method, ("symbol", "lanczos"))
+    check_choice("configurations", configurations, ("trial", "every"))
     if method == "symbol":
         if name == "gradient":
             if step_size is None:
@@ -484,10 +576,18 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
         else:
             opts = {"q_e": law.q_e, "r": law.r, "s": law.s,
                     "relaxation": law.schedule.fractions}
-        sym = plant_symbol_condition(setup.spec, name, **opts)
+        if name == "gradient":
+            around = (law.trial_map, law.point(None))
+        else:
+            zeros = np.zeros((setup.n_steps + 1, setup.n_joints))
+            around = (law.solver.trial_map, TrialPoint(x0=law.x0, d=zeros, stages=law.stages,
+                                                       params=law.params))
+        cover = (_first_trial_in(trial_cover(setup), setup, around)
+                 if configurations == "trial" else every_configuration())
+        sym = plant_symbol_condition(setup.spec, name, configurations=cover, **opts)
         if sym.status != "not analysed":
-            return dataclasses.replace(sym, reason=f"{sym.reason}; {time.perf_counter() - t0:.3g}"
-                                       " s in all")
+            return dataclasses.replace(sym, reason=f"{sym.reason}; "
+                                       f"{time.perf_counter() - t0:.3g} s in all")
     n, N = setup.n_joints, setup.n_steps
     shape = (N + 1, n)
     u0 = np.zeros(shape)
