@@ -1456,10 +1456,11 @@ _NLP_EVALUATION = {"fixed": "mx", "free": "sx-blocks"}
 #: Moving knots: True sends the expanded NLP's objective and constraints through CasADi's
 #: common subexpression elimination (``casadi.cse``) before their derivatives are taken
 #: (painting quintic: 700 000 instead of 773 000 SX instructions in the derivative functions).
-#: Off: the derivatives then differ in rounding, which changed IPOPT's path (welding quintic 175
-#: instead of 116 iterations to another local optimum, J -2.6e-3 relative; painting cubic 79
-#: instead of 91 to the same J) for callbacks only about 10 % cheaper (docs/benchmarks.md, NLP
-#: section; ``benchmarks/design_nlp.py --variants default,cse``).
+#: Off by default: with it the derivatives differ in rounding, which changed IPOPT's path
+#: (welding quintic 175 instead of 116 iterations to another local optimum, J -2.6e-3
+#: relative; painting cubic 79 instead of 91 to the same J) for callbacks only about 10 %
+#: cheaper (docs/benchmarks.md, NLP section; ``benchmarks/design_nlp.py --variants
+#: default,cse``).
 _CSE_TERMS = False
 
 

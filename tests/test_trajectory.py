@@ -837,9 +837,10 @@ def test_optimized_design_is_that_of_casadis_own_derivatives(tmp_path, monkeypat
 
 
 def test_moving_knot_derivatives_with_common_subexpressions_eliminated(tmp_path, monkeypatch):
-    # The knot-moving NLP's expanded terms go through casadi.cse before their derivatives
-    # (rcopt.trajectory._CSE_TERMS): fewer SX instructions, the same gradient, Jacobian and
-    # Hessian (to rounding) at a random point, extra limit points included.
+    # With rcopt.trajectory._CSE_TERMS (off by default) the knot-moving NLP's expanded terms
+    # go through casadi.cse before their derivatives: fewer SX instructions, the same
+    # gradient, Jacobian and Hessian (to rounding) at a random point, extra limit points
+    # included.
     trajectory, model, layout, q0 = _moving_knot_nlps(tmp_path, "quintic")
     rng = np.random.default_rng(17)
     out, size = {}, {}
