@@ -50,16 +50,19 @@ from rcopt._native import compile_and_load
 from rcopt._validation import check_choice
 from rcopt.errors import BuildError, CompilerNotFoundError, InputError
 
-__all__ = ["RolloutLike", "TrialPoint", "TrialMap", "LTVLinearisation", "TrialTape"]
+__all__ = ["RolloutLike", "TrialPoint", "TrialMap", "LTVLinearisation", "TrialTape", "TapeGraph",
+           "accumulate"]
 
 #: Flags for the derivative code (those of the rollout).
 CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
 #: Flags of the JVP and VJP sweeps (a gradient law's update runs one or two per trial): GCC
 #: may reassociate sums and use reciprocals (not -ffast-math: no flush-to-zero and no
 #: finite-math assumption), about 10 % faster; the products change in the round-off only
-#: (3e-15 of their largest entry on painting).
+#: (3e-15 of their largest entry on painting). -fno-semantic-interposition lets GCC inline
+#: the generated code's own helpers (casadi_copy, casadi_sq), which -fPIC otherwise calls
+#: through the PLT, several times per step (no change to any value).
 SWEEP_CFLAGS = (*CFLAGS, "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math",
-                "-freciprocal-math", "-fno-math-errno")
+                "-freciprocal-math", "-fno-math-errno", "-fno-semantic-interposition")
 
 
 #: mapaccum's nesting for the tape sweeps: a tower of unrolled loops of at most this many
@@ -73,6 +76,78 @@ TAPE_UNROLL = {"base": 80}
 #: square root, ...) are computed once, in the forward sweep.
 _CHEAP_OPS = frozenset((ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_NEG, ca.OP_SQ, ca.OP_TWICE,
                         ca.OP_ASSIGN))
+
+
+def accumulate(
+    name: str, fun: ca.Function, n_steps: int, *, reverse: bool = False,
+    fixed: tuple[int, ...] = (), base: int = TAPE_UNROLL["base"],
+) -> ca.Function:
+    r"""``fun`` run over ``n_steps`` steps with its first input carried from step to step, as
+    ``fun.mapaccum(name, n_steps, [0], [0])``, forwards or (``reverse``) backwards in time.
+
+    Input 0 of ``fun`` is the accumulator a, output 0 its next value; the inputs in ``fixed``
+    are the same at every step (passed once, not stacked); every other input and output is
+    stacked, one column per step, in time order. Forwards, step k maps a_k to a_{k+1};
+    backwards (an adjoint sweep), step k maps a_{k+1} to a_k, from k = N - 1 down to 0, and
+    reads its inputs from column k: the data stay in time order, so no input is reversed
+    (reversing a trial's columns costs about as much as a sweep, in numpy or as an index
+    table in the generated code). Output 0 holds, in column k, the accumulator that step k
+    returned.
+
+    The steps are grouped as mapaccum groups them (its ``base`` option): a tower of named
+    functions of at most ``base`` calls each (``{name}_{size}``); each level copies its inputs
+    and outputs once, so fewer levels copy less (:data:`TAPE_UNROLL`).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> a, x = ca.MX.sym("a"), ca.MX.sym("x")
+    >>> f = ca.Function("f", [a, x], [2 * a + x, a])
+    >>> F = accumulate("F", f, 3, reverse=True)
+    >>> [float(v) for v in F(1.0, ca.DM([[1, 2, 3]]))[0].nz]  # a_3 = 1, a_k = 2 a_{k+1} + x_k
+    [25.0, 12.0, 5.0]
+    """
+    n_in, n_out = fun.n_in(), fun.n_out()
+    if n_steps < 1:
+        raise InputError(f"{name}: n_steps = {n_steps}; expected at least one step.")
+    if 0 in fixed:
+        raise InputError(f"{name}: input 0 is the accumulator; expected it not in fixed.")
+    levels: dict[int, ca.Function] = {}
+
+    def level(size: int) -> ca.Function:
+        if size in levels:
+            return levels[size]
+        if size <= base:
+            sizes, parts = [1] * size, [fun] * size
+        else:
+            sub = base
+            while sub * base < size:
+                sub *= base
+            q, rem = divmod(size, sub)
+            sizes = [sub] * q + ([rem] if rem else [])
+            parts = [level(s) for s in sizes]
+        acc = ca.MX.sym(fun.name_in(0), fun.sparsity_in(0))
+        fixed_in = {i: ca.MX.sym(fun.name_in(i), fun.sparsity_in(i)) for i in fixed}
+        stacked = {i: [ca.MX.sym(f"{fun.name_in(i)}_{j}", fun.size1_in(i), s)
+                       for j, s in enumerate(sizes)]
+                   for i in range(1, n_in) if i not in fixed}
+        outs: list[list[Any]] = [[None] * len(sizes) for _ in range(n_out)]
+        a = acc
+        for j in (reversed(range(len(sizes))) if reverse else range(len(sizes))):
+            res = parts[j].call([a, *(fixed_in[i] if i in fixed else stacked[i][j]
+                                      for i in range(1, n_in))])
+            for o in range(n_out):
+                outs[o][j] = res[o]
+            a = res[0] if sizes[j] == 1 else res[0][:, 0 if reverse else sizes[j] - 1]
+        ins = [acc, *(fixed_in[i] if i in fixed else ca.horzcat(*stacked[i])
+                      for i in range(1, n_in))]
+        levels[size] = ca.Function(
+            f"{name}_{size}" if size != n_steps else name, ins,
+            [ca.horzcat(*o) for o in outs], [fun.name_in(i) for i in range(n_in)],
+            [fun.name_out(o) for o in range(n_out)])
+        return levels[size]
+
+    return level(int(n_steps))
 
 
 def _split_at_tape(
@@ -240,6 +315,55 @@ class TrialTape:
     shape (N, n_tape)."""
 
 
+class TapeGraph:
+    """A trial of the model's loop with its tape, as CasADi expressions
+    (:meth:`TrialMap.tape_graph`): the states and the tape, and the products :math:`J^T w`
+    and :math:`J v` at that point by the sweeps that read the tape.
+
+    Attributes
+    ----------
+    x : casadi.MX, shape (nx, N + 1)
+        The states at the samples.
+    tape : casadi.MX, shape (n_tape, N)
+        Per step, the primal values its tangent and adjoint read.
+    """
+
+    def __init__(self, trial_map: TrialMap, x: ca.MX, tape: ca.MX, held: ca.MX,
+                 stages: ca.MX, params: ca.MX) -> None:
+        self._tm = trial_map
+        self.x, self.tape = x, tape
+        self._held, self._stages, self._params = held, stages, params
+        N, m3 = trial_map.n_steps, trial_map._stage_width
+        end = stages[2 * m3 // 3 :, N - 1]
+        self._stage_end = ca.vertcat(end, end, end)  # the last sample's, as in the rollout
+
+    def vjp(self, w: ca.MX) -> ca.MX:
+        r""":math:`J^T w`, shape (n, N + 1), for w of shape (n, N + 1): the adjoint swept back
+        from :math:`\lambda_N = C_N^T w_N`, :math:`(J^T w)_k = B_k^T\lambda_{k+1}`, and 0 at
+        t_N (u_l(t_N) acts on nothing)."""
+        tm = self._tm
+        N, nx, n = tm.n_steps, tm.nx, tm.n_joints
+        vjp_step = tm._tape_parts[4]
+        lam_N, _ = vjp_step(self.x[:, N], self._held[:, N], self._stage_end, self._params,
+                            ca.DM.zeros(nx), w[:, N])
+        _, G = tm._tape_sweep_funs[1](lam_N, self.tape, self.x[:, :N], self._held[:, :N],
+                                       self._stages, self._params, w[:, :N])
+        return ca.horzcat(G, ca.DM.zeros(n, 1))
+
+    def jvp(self, du: ca.MX) -> ca.MX:
+        r""":math:`J\,\delta u`, shape (n, N + 1), for du of shape (n, N + 1): the tangent
+        swept forward from :math:`\delta x_0 = 0`."""
+        tm = self._tm
+        N, nx, n = tm.n_steps, tm.nx, tm.n_joints
+        jvp_step = tm._tape_parts[3]
+        dX, dE = tm._tape_sweep_funs[2](ca.DM.zeros(nx), self.tape, self.x[:, :N],
+                                        self._held[:, :N], self._stages, self._params,
+                                        du[:, :N])
+        _, dE_N = jvp_step(dX[:, N - 1], self.x[:, N], self._held[:, N], self._stage_end,
+                           self._params, ca.DM.zeros(n))
+        return ca.horzcat(dE, dE_N)
+
+
 class TrialMap:
     """The model's trial map u_l -> e with forward, JVP, VJP and linearisation.
 
@@ -268,10 +392,10 @@ class TrialMap:
         x of the trial (from ``trial_vjp`` at the same point), without the forward sweep.
     tape_function, vjp_tape_function, jvp_tape_function : casadi.Function
         After :meth:`enable_tape`: ``trial_tape(x0, u_l, d, stages, params) -> (x, tape)``
-        (x of shape (nx, N + 1), tape (n_tape, N)), ``trial_vjp_tape(tape_rev, x_rev,
-        held_rev, stages_rev, params, x_N, held_N, stage_end, w_N, w_rev) -> JTw_rev`` (the
-        reverse sweep, steps N - 1 .. 0) and ``trial_jvp_tape(tape, x, u_l, d, stages, params,
-        du) -> Jdu``: the products of :meth:`vjp_and_tape` and :meth:`jvp_from_tape`.
+        (x of shape (nx, N + 1), tape (n_tape, N)), ``trial_vjp_tape(tape, x, u_l, d,
+        stages, params, w) -> JTw`` (the reverse sweep, steps N - 1 .. 0, reading its inputs
+        in time order) and ``trial_jvp_tape(tape, x, u_l, d, stages, params, du) -> Jdu``:
+        the products of :meth:`vjp_and_tape` and :meth:`jvp_from_tape`.
     n_tape : int
         Values per step on the tape (0 before :meth:`enable_tape`).
     backend : str
@@ -376,6 +500,7 @@ class TrialMap:
         self._tape_parts = (rollout, backend, step, jvp_step, vjp_step)
         self._tape_possible = True
         self.n_tape = 0
+        self._tape_sweep_funs: tuple[ca.Function, ca.Function, ca.Function] | None = None
         self._tape_funs: tuple[ca.Function, ca.Function, ca.Function] | None = None
         self.tape_build_s = 0.0
 
@@ -436,10 +561,11 @@ class TrialMap:
         return jvp, vjp, step
 
     def enable_tape(self) -> bool:
-        """Build (once; compiled as the other functions) :attr:`tape_function`,
-        :attr:`vjp_tape_function` and :attr:`jvp_tape_function`, the sweeps of
-        :meth:`vjp_and_tape` and :meth:`jvp_from_tape`. A law that takes a VJP and then a JVP
-        at one point calls this when it is made, so that the build is not in its first
+        """Build (once) :attr:`tape_function`, :attr:`vjp_tape_function` and
+        :attr:`jvp_tape_function`, the sweeps of :meth:`vjp_and_tape` and
+        :meth:`jvp_from_tape` (compiled as the other functions at their first call), and the
+        steps :meth:`tape_graph` puts into a law's own graph. A law that takes a VJP and then
+        a JVP at one point calls this when it is made, so that the build is not in its first
         update.
 
         ``trial_tape`` is the forward sweep that also stores, per step, the expensive primal
@@ -450,10 +576,10 @@ class TrialMap:
         multiplications), where ``trial_vjp`` and ``trial_jvp_states`` compute the whole
         primal step again in each (its expensive operations are most of a sweep's time).
         A tape of every primal value the derivatives read (102 on painting) costs more to
-        store and reverse than it saves. The reverse sweep takes its inputs in reverse
-        time order, reversed by numpy (reversing inside the generated code goes through an
-        index table per entry and costs more than the sweep). The operations are the same
-        ones, so the products agree with :meth:`vjp` and :meth:`jvp` to round-off.
+        store than it saves. The reverse sweep reads the tape and the other inputs in time
+        order, from the last step to the first (:func:`accumulate` with ``reverse=True``):
+        nothing is reversed. The operations are the same ones, so the products agree with
+        :meth:`vjp` and :meth:`jvp` to round-off.
 
         Returns
         -------
@@ -462,73 +588,78 @@ class TrialMap:
             is not made of scalar operations alone (a call to another function in it), for
             which a caller uses :meth:`vjp_and_states` and :meth:`jvp_at_states`.
         """
-        if self._tape_funs is not None:
+        if self._tape_sweep_funs is not None:
             return True
         if not self._tape_possible:
             return False
         t0 = time.perf_counter()
-        rollout, _, _, jvp_step, vjp_step = self._tape_parts
+        rollout = self._tape_parts[0]
         try:
             tstep, tvjp, tjvp = self._build_taped_step(rollout)
         except NotImplementedError:
             self._tape_possible = False
             return False
         n, nx, N, m3 = self.n_joints, self.nx, self.n_steps, self._stage_width
-        n_tape = tstep.size1_out(1)
+        self.n_tape = n_tape = tstep.size1_out(1)
+        # params (input 3 of the step, 5 of its derivatives) is the same at every step
+        self._tape_sweep_funs = (
+            accumulate("trial_tape_steps", tstep, N, fixed=(3,)),
+            accumulate("trial_vjp_tape_sweep", tvjp, N, reverse=True, fixed=(5,)),
+            accumulate("trial_jvp_tape_sweep", tjvp, N, fixed=(5,)),
+        )
         x0 = ca.MX.sym("x0", nx)
         u = ca.MX.sym("u_l", N + 1, n)
         d = ca.MX.sym("d", N + 1, n)
         stages = ca.MX.sym("stages", m3, N)
         params = ca.MX.sym("params", self._n_params)
-        held_cols = ca.horzcat(u, d).T
-        X_next, T = tstep.mapaccum("trial_tape_steps", N, [0], [0], TAPE_UNROLL)(
-            x0, held_cols[:, :N], stages, params)
+        held = ca.horzcat(u, d).T
+        graph = self.tape_graph(x0, held, stages, params)
         forward = ca.Function(
-            "trial_tape", [x0, u, d, stages, params], [ca.horzcat(x0, X_next), T],
+            "trial_tape", [x0, u, d, stages, params], [graph.x, graph.tape],
             ["x0", "u_l", "d", "stages", "params"], ["x", "tape"],
         )
-        # reverse sweep, inputs in reverse time order: column j is step N - 1 - j
-        tape_rev = ca.MX.sym("tape_rev", n_tape, N)
-        x_rev = ca.MX.sym("x_rev", nx, N)
-        held_rev = ca.MX.sym("held_rev", 2 * n, N)
-        stages_rev = ca.MX.sym("stages_rev", m3, N)
-        w_rev = ca.MX.sym("w_rev", n, N)
-        x_N, held_N = ca.MX.sym("x_N", nx), ca.MX.sym("held_N", 2 * n)
-        stage_end, w_N = ca.MX.sym("stage_end", m3), ca.MX.sym("w_N", n)
-        lam_N, _ = vjp_step(x_N, held_N, stage_end, params, ca.DM.zeros(nx), w_N)
-        _, G_rev = tvjp.mapaccum("trial_vjp_tape_sweep", N, [0], [0], TAPE_UNROLL)(
-            lam_N, tape_rev, x_rev, held_rev, stages_rev, params, w_rev)
-        vjp = ca.Function(
-            "trial_vjp_tape",
-            [tape_rev, x_rev, held_rev, stages_rev, params, x_N, held_N, stage_end, w_N,
-             w_rev], [G_rev],
-            ["tape_rev", "x_rev", "held_rev", "stages_rev", "params", "x_N", "held_N",
-             "stage_end", "w_N", "w_rev"], ["JTw_rev"],
-        )
-        # tangent sweep in time order
-        du = ca.MX.sym("du", N + 1, n)
         tape = ca.MX.sym("tape", n_tape, N)
         x_in = ca.MX.sym("x", nx, N + 1)
-        end = stages[2 * m3 // 3 :, N - 1]
-        dX, dE = tjvp.mapaccum("trial_jvp_tape_sweep", N, [0], [0], TAPE_UNROLL)(
-            ca.DM.zeros(nx), tape, x_in[:, :N], held_cols[:, :N], stages, params,
-            du[:N, :].T)
-        _, dE_N = jvp_step(dX[:, N - 1], x_in[:, N], held_cols[:, N],
-                           ca.vertcat(end, end, end), params, ca.DM.zeros(n))
-        jvp = ca.Function(
-            "trial_jvp_tape", [tape, x_in, u, d, stages, params, du],
-            [ca.horzcat(dE, dE_N).T],
-            ["tape", "x", "u_l", "d", "stages", "params", "du"], ["Jdu"],
-        )
+        w = ca.MX.sym("w", N + 1, n)
+        du = ca.MX.sym("du", N + 1, n)
+        at = self.tape_graph(x0, held, stages, params, x=x_in, tape=tape)
+        names = ["tape", "x", "u_l", "d", "stages", "params"]
+        vjp = ca.Function("trial_vjp_tape", [tape, x_in, u, d, stages, params, w],
+                          [at.vjp(w.T).T], [*names, "w"], ["JTw"])
+        jvp = ca.Function("trial_jvp_tape", [tape, x_in, u, d, stages, params, du],
+                          [at.jvp(du.T).T], [*names, "du"], ["Jdu"])
         self.tape_function, self.vjp_tape_function, self.jvp_tape_function = forward, vjp, jvp
-        funs = [forward, vjp, jvp]
-        if self.backend == "compiled":
-            funs = [compile_and_load(f, SWEEP_CFLAGS, purpose="compile the trial map",
-                                     alternative="use backend='vm'")[0] for f in funs]
-        self._tape_funs = (funs[0], funs[1], funs[2])
-        self.n_tape = n_tape
         self.tape_build_s = time.perf_counter() - t0
         return True
+
+    def tape_graph(self, x0: ca.MX, held: ca.MX, stages: ca.MX, params: ca.MX, *,
+                   x: ca.MX | None = None, tape: ca.MX | None = None) -> TapeGraph:
+        """The model's trial with its tape as expressions, for a law to build its whole
+        update as one CasADi function (after :meth:`enable_tape`, which must have returned
+        True).
+
+        Parameters
+        ----------
+        x0 : casadi.MX, shape (nx, 1)
+            Initial state.
+        held : casadi.MX, shape (2 n, N + 1)
+            Per sample, u_l and then the torque d held over the step (one column per sample).
+        stages : casadi.MX, shape (3 m, N)
+            The stage table, one column per step.
+        params : casadi.MX, shape (3 n, 1)
+            Kp, Kd and the observer gain.
+        x, tape : casadi.MX, optional
+            The states (nx, N + 1) and the tape (n_tape, N) of a forward sweep at the same
+            point; default: the forward sweep's, in the graph.
+        """
+        if self._tape_sweep_funs is None:
+            raise InputError("tape_graph before enable_tape; expected enable_tape() to have "
+                             "returned True.")
+        forward = self._tape_sweep_funs[0]
+        if x is None or tape is None:
+            X_next, tape = forward(x0, held[:, : self.n_steps], stages, params)
+            x = ca.horzcat(x0, X_next)
+        return TapeGraph(self, x, tape, held, stages, params)
 
     def _build_taped_step(
         self, rollout: RolloutLike
@@ -721,22 +852,10 @@ class TrialMap:
         the tape and the reverse sweep that reads it, and the tape for
         :meth:`jvp_from_tape` at the same point (:meth:`enable_tape`)."""
         funs = self._tape_sweeps()
-        N, n, m3 = self.n_steps, self.n_joints, self._stage_width
         args = self._args(point, u_l)
-        wv = self._vec("w", w)  # (n, N + 1)
         x, tape = self._call(funs[0], args)  # (N + 1, nx), (N, n_tape): one step per row
-        u_t, d_t, stages = args[1], args[2], args[3]  # (n, N + 1), (n, N + 1), (N, 3 m)
-        held = np.concatenate([u_t, d_t])  # (2 n, N + 1)
-        rev = slice(N - 1, None, -1)
-        g_rev = self._call(funs[1], [
-            np.ascontiguousarray(tape[::-1]), np.ascontiguousarray(x[rev]),
-            np.ascontiguousarray(held.T[rev]), np.ascontiguousarray(stages[::-1]), args[4],
-            np.ascontiguousarray(x[N]), np.ascontiguousarray(held[:, N]),
-            np.tile(stages[N - 1, 2 * m3 // 3 :], 3), np.ascontiguousarray(wv[:, N]),
-            np.ascontiguousarray(wv.T[rev])])[0]
-        g = np.zeros((N + 1, n))
-        g[:N] = g_rev[::-1]  # u_l(t_N) acts on nothing
-        return g, TrialTape(states=x, values=tape)
+        g = self._call(funs[1], [tape, x, *args[1:], self._vec("w", w)])[0]
+        return g.T, TrialTape(states=x, values=tape)
 
     def jvp_from_tape(self, point: TrialPoint, u_l: Any, tape: TrialTape, du: Any
                       ) -> np.ndarray:
@@ -757,10 +876,16 @@ class TrialMap:
                                     stages, params, self._vec("du", du)])[0].T
 
     def _tape_sweeps(self) -> tuple[ca.Function, ca.Function, ca.Function]:
-        if not self.enable_tape() or self._tape_funs is None:
+        if not self.enable_tape():
             raise InputError("this trial map's step is not made of scalar operations alone, "
                              "so it has no tape; expected vjp_and_states and jvp_at_states "
                              "for it (TrialMap.enable_tape returned False).")
+        if self._tape_funs is None:  # compiled at the first call, not when a law is made
+            funs = [self.tape_function, self.vjp_tape_function, self.jvp_tape_function]
+            if self.backend == "compiled":
+                funs = [compile_and_load(f, SWEEP_CFLAGS, purpose="compile the trial map",
+                                         alternative="use backend='vm'")[0] for f in funs]
+            self._tape_funs = (funs[0], funs[1], funs[2])
         return self._tape_funs
 
     def linearise(self, point: TrialPoint, u_l: Any) -> LTVLinearisation:

@@ -98,7 +98,7 @@ from rcopt._validation import check_choice, check_scalar
 from rcopt.errors import BuildError, CompilerNotFoundError, InputError
 from rcopt.learning._interface import TrialData, check_signal, operating_disturbance
 from rcopt.learning._operator import NormEstimate, inner, operator_norm
-from rcopt.learning._trial_map import SWEEP_CFLAGS, TrialMap, TrialPoint
+from rcopt.learning._trial_map import SWEEP_CFLAGS, TrialMap, TrialPoint, accumulate
 from rcopt.learning.norm_optimal import NormOptimalGains, NormOptimalSolver
 
 __all__ = ["GradientState", "GradientILC", "InverseHessianSweep", "STEP_RULES"]
@@ -121,8 +121,9 @@ class InverseHessianSweep:
         \quad z_k = H_{uu,k}^{-1}v_k - K_k\delta x_k,
 
     (:math:`(A_k + B_kK_k)^Tp = A_k^Tp + K_k^TB_k^Tp`), and :math:`z_N = g_N/(r + s)`. The
-    backward pass reads the tables in reverse time order, reversed once per set of gains
-    (reversing inside the generated code costs more than the sweep). One compiled call.
+    backward pass reads the gain tables in time order from the last step to the first
+    (:func:`~rcopt.learning._trial_map.accumulate`): no table is reversed. One compiled call
+    (:attr:`function`), or part of a law's own graph (:meth:`expression`).
     """
 
     def __init__(self, n_joints: int, nx: int, n_steps: int, *, backend: str = "auto"
@@ -145,19 +146,13 @@ class InverseHessianSweep:
         fwd = ca.Function("inverse_hessian_forward_step", [dx, a, b, kv, hvk],
                           [A @ dx + B @ du, -du], ["dx", "A", "B", "K", "Hinv_v"],
                           ["dx_next", "z"], {"cse": True})
-        tables = [ca.MX.sym(name, rows, N) for name, rows in
-                  (("A", nx * nx), ("B", nx * n), ("K", n * nx))]
-        rev = [ca.MX.sym(f"{name}_rev", rows, N) for name, rows in
-               (("A", nx * nx), ("B", nx * n), ("K", n * nx), ("Hinv", n * n))]
-        g_rev = ca.MX.sym("g_rev", n, N)
-        _, hv_rev = back.mapaccum("inverse_hessian_backward", N, [0], [0])(
-            ca.DM.zeros(nx), *rev, g_rev)
-        hv_fwd = hv_rev[:, ::-1] if N > 1 else hv_rev
-        _, z = fwd.mapaccum("inverse_hessian_forward", N, [0], [0])(
-            ca.DM.zeros(nx), *tables, hv_fwd)
+        self._sweeps = (accumulate("inverse_hessian_backward", back, N, reverse=True),
+                        accumulate("inverse_hessian_forward", fwd, N))
+        tables = self.table_symbols()
+        g_in, rs = ca.MX.sym("g", n, N + 1), ca.MX.sym("r_plus_s", n)
         self.function = ca.Function(
-            "inverse_hessian", [*tables, *rev, g_rev], [z],
-            ["A", "B", "K", "A_rev", "B_rev", "K_rev", "Hinv_rev", "g_rev"], ["z"])
+            "inverse_hessian", [*tables, g_in, rs], [self.expression(tables, g_in, rs)],
+            ["A", "B", "K", "Hinv", "g", "r_plus_s"], ["z"])
         fun = self.function
         self.backend = "vm"
         if backend != "vm":
@@ -169,16 +164,29 @@ class InverseHessianSweep:
                 if backend == "compiled":
                     raise
         self._fun = fun
-        self._lock = threading.Lock()
         self._buffers = threading.local()
-        self._reversed: tuple[NormOptimalGains, list[np.ndarray]] | None = None
 
-    def _tables(self, gains: NormOptimalGains) -> list[np.ndarray]:
-        with self._lock:
-            if self._reversed is None or self._reversed[0] is not gains:
-                self._reversed = (gains, [np.ascontiguousarray(t[::-1]) for t in
-                                          (gains.A, gains.B, gains.K, gains.Hinv)])
-            return [gains.A, gains.B, gains.K, *self._reversed[1]]
+    def table_symbols(self) -> list[ca.MX]:
+        """Symbols of the gain tables A, B, K, Hinv (one column per step), as
+        :meth:`expression` and :meth:`inputs` order them."""
+        n, nx, N = self.n_joints, self.nx, self.n_steps
+        return [ca.MX.sym(name, rows, N) for name, rows in
+                (("A", nx * nx), ("B", nx * n), ("K", n * nx), ("Hinv", n * n))]
+
+    def expression(self, tables: list[ca.MX], g: ca.MX, r_plus_s: ca.MX) -> ca.MX:
+        """:math:`H^{-1}g` as an expression: ``tables`` of :meth:`table_symbols`, g of shape
+        (n, N + 1) (one column per sample), ``r_plus_s`` (n, 1); shape (n, N + 1)."""
+        N, nx = self.n_steps, self.nx
+        back, fwd = self._sweeps
+        _, hv = back(ca.DM.zeros(nx), *tables, g[:, :N])
+        _, z = fwd(ca.DM.zeros(nx), *tables[:3], hv)
+        return ca.horzcat(z, g[:, N] / r_plus_s)
+
+    @staticmethod
+    def inputs(gains: NormOptimalGains) -> list[np.ndarray]:
+        """The gains' arrays for the inputs of :meth:`table_symbols` and ``r_plus_s``."""
+        return [np.ascontiguousarray(t, dtype=float) for t in
+                (gains.A, gains.B, gains.K, gains.Hinv, np.add(gains.r, gains.s))]
 
     def apply(self, gains: NormOptimalGains, g: Any) -> np.ndarray:
         """:math:`H^{-1}g`, shape (N + 1, n_joints) (g's shape)."""
@@ -190,13 +198,13 @@ class InverseHessianSweep:
         if "entry" not in local:  # the call buffer (and work vector), once per thread
             local["entry"] = self._fun.buffer()
         buf, trigger = local["entry"]
-        ins = [*self._tables(gains), np.ascontiguousarray(gv[N - 1 :: -1])]
+        tables = self.inputs(gains)
+        ins = [*tables[:4], np.ascontiguousarray(gv), tables[4]]
         for i, a in enumerate(ins):
             buf.set_arg(i, memoryview(a))
-        z = np.empty((N + 1, n))
-        buf.set_res(0, memoryview(z[:N]))  # (N, n) C-contiguous: casadi's (n, N)
+        z = np.empty((N + 1, n))  # C-contiguous: casadi's (n, N + 1)
+        buf.set_res(0, memoryview(z))
         trigger()
-        z[N] = gv[N] / (gains.r + gains.s)
         return z
 
 
@@ -287,6 +295,10 @@ class GradientILC:
     _inverse_hessian: InverseHessianSweep | None = field(default=None, init=False, repr=False,
                                                          compare=False)
     _tape: bool = field(default=False, init=False, repr=False, compare=False)
+    _update_function: ca.Function | None = field(default=None, init=False, repr=False,
+                                                 compare=False)
+    _buffers: Any = field(default_factory=threading.local, init=False, repr=False,
+                          compare=False)
 
     def __post_init__(self) -> None:
         phi = check_scalar("step_fraction", self.step_fraction, positive=True)
@@ -314,9 +326,12 @@ class GradientILC:
             tm = self.preconditioner.trial_map
             object.__setattr__(self, "_inverse_hessian", InverseHessianSweep(
                 tm.n_joints, tm.nx, tm.n_steps, backend=self.preconditioner.backend))
-        # G^T e, then G p at the same point: from the tape where the step has one
-        object.__setattr__(self, "_tape", self.step_rule != "norm" and (
-            self.adjoint_around == "each trial") and self.trial_map.enable_tape())
+        # G^T e, then G p at the same point: from the tape where the step has one, the whole
+        # update one compiled function
+        object.__setattr__(self, "_tape", self.adjoint_around == "each trial" and (
+            self.trial_map.enable_tape()))
+        if self._tape:
+            object.__setattr__(self, "_update_function", self._build_update())
 
     @property
     def n_samples(self) -> int:
@@ -372,6 +387,8 @@ class GradientILC:
         e = check_signal("TrialData.e", trial.e, shape)
         pt = self.point(trial)
         if self.step_rule != "norm":
+            if self._update_function is not None:
+                return self._fused_update(state, pt, e)
             return self._line_search_update(state, pt, e)
         beta, est = state.step_size, state.jacobian_norm
         if beta is None:
@@ -382,8 +399,117 @@ class GradientILC:
                     "closed loop in which the learning torque moves the arm."
                 )
             beta = self.step_fraction / est.norm**2
-        g = self.trial_map.vjp(pt, state.u_l, e)  # G^T e, one reverse sweep
+        if self._update_function is not None:  # the tape's forward and reverse sweeps
+            g = self._call_update(pt, state.u_l, e, [])[0]
+        else:
+            g = self.trial_map.vjp(pt, state.u_l, e)  # G^T e, one reverse sweep
         return GradientState(u_l=state.u_l - beta * g, step_size=beta, jacobian_norm=est)
+
+    def _build_update(self) -> ca.Function:
+        r"""The update around trial i as one CasADi function (compiled like the trial map):
+
+        ``gradient_update_<rule>[_model_inverse](x0, u_l, d, stages, params, e[, A, B, K,
+        Hinv, r_plus_s][, g_prev, z_prev, p_prev, previous]) -> (g[, z, p, slope,
+        curvature])``, signals of shape (n, N + 1) (numpy (N + 1, n)): the model's trial
+        with its tape, :math:`g = G^Te` by the reverse sweep, :math:`z = H^{-1}g`
+        (:meth:`InverseHessianSweep.expression`), the direction p (conjugate: Polak-Ribiere+
+        :math:`\gamma` from the previous g, z, p when ``previous`` = 1, restart p = z when
+        :math:`\langle g, p\rangle \le 0`), :math:`Gp` by the tangent sweep and
+        slope :math:`\langle g, p\rangle`, curvature :math:`\lVert Gp\rVert^2`. The tape
+        and the products never leave the generated code: one call per update, each input
+        passed as its numpy buffer. ``"norm"``: ``(x0, u_l, d, stages, params, e) -> g``."""
+        tm, pre = self.trial_map, self._inverse_hessian
+        N, n, nx = tm.n_steps, tm.n_joints, tm.nx
+        x0 = ca.MX.sym("x0", nx)
+        u, d = ca.MX.sym("u_l", n, N + 1), ca.MX.sym("d", n, N + 1)
+        stages = ca.MX.sym("stages", tm._stage_width, N)
+        params = ca.MX.sym("params", tm._n_params)
+        e = ca.MX.sym("e", n, N + 1)
+        ins, names = [x0, u, d, stages, params, e], ["x0", "u_l", "d", "stages", "params", "e"]
+        graph = tm.tape_graph(x0, ca.vertcat(u, d), stages, params)
+        g = graph.vjp(e)  # G^T e, one reverse sweep from the tape
+        name = "gradient_update_" + self.step_rule.replace("-", "_")
+        if self.step_rule == "norm":
+            return self._compiled(ca.Function(name, ins, [g], names, ["g"]))
+        z = g
+        if pre is not None:
+            tables = pre.table_symbols()
+            rs = ca.MX.sym("r_plus_s", n)
+            z = pre.expression(tables, g, rs)  # H^-1 G^T e
+            ins += [*tables, rs]
+            names += ["A", "B", "K", "Hinv", "r_plus_s"]
+            name += "_model_inverse"
+        p = z
+        if self.step_rule == "conjugate":
+            g_prev, z_prev = ca.MX.sym("g_prev", n, N + 1), ca.MX.sym("z_prev", n, N + 1)
+            p_prev, previous = ca.MX.sym("p_prev", n, N + 1), ca.MX.sym("previous")
+            ins += [g_prev, z_prev, p_prev, previous]
+            names += ["g_prev", "z_prev", "p_prev", "previous"]
+            gamma = ca.if_else(previous, ca.fmax(
+                0.0, ca.dot(g - g_prev, z) / ca.dot(g_prev, z_prev)), 0.0)
+            conj = z + gamma * p_prev
+            p = ca.if_else(ca.dot(g, conj) > 0.0, conj, z)  # not a descent direction: restart
+        Gp = graph.jvp(p)  # G p, the tangent sweep from the same tape
+        return self._compiled(ca.Function(
+            name, ins, [g, z, p, ca.dot(g, p), ca.dot(Gp, Gp)], names,
+            ["g", "z", "p", "slope", "curvature"]))
+
+    def _compiled(self, fun: ca.Function) -> ca.Function:
+        if self.trial_map.backend != "compiled":
+            return fun
+        return compile_and_load(fun, SWEEP_CFLAGS, purpose="compile the gradient update",
+                                alternative="use backend='vm'")[0]
+
+    def _call_update(self, pt: TrialPoint, u: np.ndarray, e: np.ndarray,
+                     extra: list[np.ndarray]) -> list[np.ndarray]:
+        """One call of the update function through its buffer (made once per thread); the
+        outputs as numpy arrays (signals (N + 1, n), scalars of shape (1, 1))."""
+        fun = self._update_function
+        local = self._buffers.__dict__
+        if "entry" not in local:
+            local["entry"] = fun.buffer()
+        buf, trigger = local["entry"]
+        args = [np.ascontiguousarray(a, dtype=float) for a in
+                (pt.x0, u, pt.d, pt.stages, pt.params, e, *extra)]
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        outs = [np.empty((fun.size2_out(i), fun.size1_out(i))) for i in range(fun.n_out())]
+        for i, o in enumerate(outs):
+            buf.set_res(i, memoryview(o))
+        trigger()
+        return outs
+
+    def _fused_update(self, state: GradientState, pt: TrialPoint, e: np.ndarray
+                      ) -> GradientState:
+        """:meth:`_line_search_update`'s update around trial i by one call of
+        :meth:`_build_update`'s function."""
+        u, pre = state.u_l, self.preconditioner
+        gains = state.preconditioner_gains
+        extra: list[np.ndarray] = []
+        if pre is not None and self._inverse_hessian is not None:
+            if gains is None:  # around the first trial
+                gains = pre.gains(pt, u, self.preconditioner_q_e, self.preconditioner_r, 0.0)
+            extra += self._inverse_hessian.inputs(gains)
+        if self.step_rule == "conjugate":
+            zero = np.zeros_like(u)
+            previous = state.direction is not None and state.gradient is not None
+            g_prev = state.gradient if previous else zero
+            z_prev = state.preconditioned if state.preconditioned is not None else g_prev
+            extra += [g_prev, z_prev if previous else zero,
+                      state.direction if previous else zero, np.array(float(previous))]
+        g, z, p, slope_, curvature_ = self._call_update(pt, u, e, extra)
+        slope, curvature = float(slope_[0, 0]), float(curvature_[0, 0])
+        zs = None if pre is None else z
+        if not curvature > 0.0 or not slope > 0.0:  # e is orthogonal to G's range: no step
+            return GradientState(u_l=u, step_size=0.0, gradient=g, direction=p,
+                                 preconditioned=zs, preconditioner_gains=gains,
+                                 predicted_decrease=0.0)
+        beta = self.step_fraction * slope / curvature
+        # ||e - beta G p||^2 = ||e||^2 - 2 beta <G^T e, p> + beta^2 ||G p||^2
+        decrease = 2.0 * beta * slope - beta**2 * curvature
+        return GradientState(u_l=u - beta * p, step_size=beta, gradient=g, direction=p,
+                             preconditioned=zs, preconditioner_gains=gains,
+                             predicted_decrease=decrease)
 
     def _line_search_update(self, state: GradientState, pt: TrialPoint, e: np.ndarray
                             ) -> GradientState:
