@@ -661,6 +661,107 @@ def test_line_search_updates_equal_their_formula(painting, short, changes):
         g_prev, z_prev, p_prev = g, z, p
 
 
+_STATE_FIELDS = ("u_l", "gradient", "direction", "preconditioned")
+
+
+def _assert_same_state(got, ref):
+    """Two GradientStates equal to 1e-9 relative (arrays: of their largest entry)."""
+    for name in _STATE_FIELDS:
+        a, b = getattr(got, name), getattr(ref, name)
+        assert (a is None) == (b is None), name
+        if b is not None:
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max(), err_msg=name)
+    assert got.step_size == pytest.approx(ref.step_size, rel=1e-9)
+    assert got.predicted_decrease == pytest.approx(ref.predicted_decrease, rel=1e-9)
+    assert (got.preconditioner_gains is None) == (ref.preconditioner_gains is None)
+    if ref.preconditioner_gains is not None:  # the same first-trial linearisation
+        np.testing.assert_array_equal(got.preconditioner_gains.K, ref.preconditioner_gains.K)
+
+
+@pytest.mark.parametrize("changes", [
+    dict(step_rule="line-search"),
+    dict(step_rule="conjugate"),
+    dict(step_rule="line-search", preconditioner="model-inverse"),
+    dict(step_rule="conjugate", preconditioner="model-inverse"),
+], ids=["line-search", "conjugate", "line-search-pre", "conjugate-pre"])
+def test_fused_update_equals_the_separate_sweeps(painting, short, changes):
+    """The update around each trial as one CasADi function (forward sweep with the tape,
+    reverse sweep, H^-1 g, direction, tangent sweep, dot products) gives the state of the
+    separate calls (vjp_and_tape, apply, jvp_from_tape, numpy's dot products), every field
+    to 1e-9, over three updates (the conjugate rules carry g, z and p from one to the next)."""
+    law = _gradient_law(painting, short, **changes)
+    assert law._update_function is not None  # the fused path is the one update() takes
+    rng = np.random.default_rng(25)
+    s = law.initial_state(law.n_samples)
+    for _ in range(3):
+        pt, _ = _point(law, rng)
+        e = 1e-3 * rng.standard_normal(s.u_l.shape)
+        ref = law._line_search_update(s, pt, e)
+        got = law.update(s, _trial_data(e, s.u_l, pt.d))
+        _assert_same_state(got, ref)
+        s = got
+
+
+def test_fused_conjugate_update_restarts_as_the_separate_one(painting, short):
+    """A previous direction that makes z + gamma p_prev an ascent direction: both paths
+    restart with p = z (here gamma = 2 and p_prev = -100 g)."""
+    law = _gradient_law(painting, short, step_rule="conjugate")
+    rng = np.random.default_rng(26)
+    pt, u = _point(law, rng)
+    e = 1e-3 * rng.standard_normal(u.shape)
+    g = law.trial_map.vjp(pt, u, e)
+    s = dataclasses.replace(law.initial_state(law.n_samples), u_l=u, gradient=0.5 * g,
+                            direction=-100.0 * g)
+    got = law.update(s, _trial_data(e, u, pt.d))
+    _assert_same_state(got, law._line_search_update(s, pt, e))
+    np.testing.assert_allclose(got.direction, g, rtol=0, atol=1e-9 * np.abs(g).max())
+
+
+def test_fused_norm_update_is_the_vjp_step(painting, short):
+    """The default rule's update by the tape's forward and reverse sweeps in one function:
+    u_l - beta G^T e with G^T e of TrialMap.vjp (1e-9), beta from the first update."""
+    law = _gradient_law(painting, short)
+    assert law._update_function is not None
+    rng = np.random.default_rng(27)
+    s = law.initial_state(law.n_samples)
+    for _ in range(2):
+        pt, _ = _point(law, rng)
+        e = 1e-3 * rng.standard_normal(s.u_l.shape)
+        new = law.update(s, _trial_data(e, s.u_l, pt.d))
+        g = law.trial_map.vjp(pt, s.u_l, e)
+        np.testing.assert_allclose(new.u_l, s.u_l - new.step_size * g, rtol=0,
+                                   atol=1e-9 * np.abs(new.step_size * g).max())
+        s = new
+
+
+@pytest.mark.parametrize("reverse", [False, True], ids=["forward", "backward"])
+def test_accumulate_equals_a_loop_over_the_steps(reverse):
+    """accumulate: the step carried over N steps (N > base, so a tower of two levels and a
+    remainder), forwards or backwards in time, equals the plain Python loop; forwards it
+    equals CasADi's own mapaccum."""
+    import casadi as ca
+
+    from rcopt.learning._trial_map import accumulate
+
+    a, x, c = ca.SX.sym("a", 2), ca.SX.sym("x"), ca.SX.sym("c")
+    f = ca.Function("f", [a, x, c], [ca.vertcat(0.5 * a[0] + c * x, 0.9 * a[1] + x * a[0]),
+                                     a[0] * x])
+    N = 23
+    xs = np.random.default_rng(28).standard_normal((1, N))
+    A, O = accumulate("F", f, N, reverse=reverse, fixed=(2,), base=4)([1.0, 0.5], xs, 2.0)
+    acc, A_ref, O_ref = np.array([1.0, 0.5]), np.zeros((2, N)), np.zeros(N)
+    for k in (range(N - 1, -1, -1) if reverse else range(N)):
+        O_ref[k] = acc[0] * xs[0, k]
+        acc = np.array([0.5 * acc[0] + 2.0 * xs[0, k], 0.9 * acc[1] + xs[0, k] * acc[0]])
+        A_ref[:, k] = acc
+    np.testing.assert_allclose(np.array(A), A_ref, rtol=1e-14)
+    np.testing.assert_allclose(np.array(O).ravel(), O_ref, rtol=1e-14)
+    if not reverse:
+        A_m, O_m = f.mapaccum("M", N, [0], [0])([1.0, 0.5], xs, 2.0)
+        np.testing.assert_array_equal(np.array(A), np.array(A_m))
+        np.testing.assert_array_equal(np.array(O), np.array(O_m))
+
+
 def _trial_data(e, u, d):
     from rcopt.learning import TrialData
 
