@@ -762,6 +762,37 @@ def test_accumulate_equals_a_loop_over_the_steps(reverse):
         np.testing.assert_array_equal(np.array(O), np.array(O_m))
 
 
+def test_addition_theorems_keep_the_step_and_drop_a_third_of_its_sines(painting, short,
+                                                                       monkeypatch):
+    """_trig_of_sums: the painting model's RK4 step with sin/cos(q1 + q2) from those of q1
+    and q2 gives the step's outputs to round-off at seeded points; the forward sweep with
+    the tape then takes 8 sines and 8 cosines (sincos pairs) instead of 12 each, and its tape
+    has 40 values instead of 48."""
+    import casadi as ca
+
+    from rcopt.learning import _trial_map
+
+    law = _gradient_law(painting, short, step_rule="line-search")
+    tm = law.trial_map
+    rollout = tm._tape_parts[0]
+    step = rollout.step
+    fast = _trial_map._trig_of_sums(step)
+    rng = np.random.default_rng(29)
+    for _ in range(3):
+        vals = [rng.uniform(-3, 3, step.nnz_in(i)) for i in range(step.n_in())]
+        for a, b in zip(step(*vals), fast(*vals), strict=True):
+            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-13 * max(1.0, np.abs(a).max()))
+
+    def trig(f):
+        ops = [f.instruction_id(k) for k in range(f.n_instructions())]
+        return ops.count(ca.OP_SIN), ops.count(ca.OP_COS), f.size1_out(1)
+
+    assert trig(tm._build_taped_step(rollout)[0]) == (8, 8, 40)
+    monkeypatch.setattr(_trial_map, "_trig_of_sums", lambda f: f)
+    assert trig(tm._build_taped_step(rollout)[0]) == (12, 12, 48)
+
+
 def _trial_data(e, u, d):
     from rcopt.learning import TrialData
 

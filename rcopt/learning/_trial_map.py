@@ -261,6 +261,70 @@ def _split_at_tape(
     return inputs, tape, tape_symbols, shaped(res_p), shaped(res_d)
 
 
+def _trig_of_sums(fun: ca.Function) -> ca.Function:
+    r"""``fun`` (SX, scalar operations) with :math:`\sin(a + b)` and :math:`\cos(a + b)`
+    computed from the sines and cosines of a and b when the function takes those anyway,
+
+    .. math::
+
+        \sin(a + b) = \sin a\cos b + \cos a\sin b, \qquad
+        \cos(a + b) = \cos a\cos b - \sin a\sin b :
+
+    a planar arm's gravity needs :math:`\cos(q_1 + q_2)` beside :math:`\cos q_1` and
+    :math:`\cos q_2`, so an RK4 step of the two-link arm takes 8 sine-cosine pairs instead
+    of 12 (sincos is the largest part of the forward sweep with the tape) and its tape has
+    40 values instead of 48. The values change in the round-off only. Other operations are
+    replayed as they are.
+    """
+    n_instr = fun.n_instructions()
+    ops = [fun.instruction_id(k) for k in range(n_instr)]
+    ins = [fun.instruction_input(k) for k in range(n_instr)]
+    outs = [fun.instruction_output(k) for k in range(n_instr)]
+    slot: dict[int, int] = {}
+    srcs: dict[int, list[int]] = {}
+    for k, op in enumerate(ops):
+        if op == ca.OP_CALL:
+            raise NotImplementedError(f"{fun.name()}: instruction {k} is a call.")
+        if op == ca.OP_OUTPUT:
+            continue
+        if op not in (ca.OP_INPUT, ca.OP_CONST):
+            srcs[k] = [slot[i] for i in ins[k]]
+        slot[outs[k][0]] = k
+    angles = {srcs[k][0] for k, op in enumerate(ops) if op in (ca.OP_SIN, ca.OP_COS)}
+    sums = {a for a in angles if ops[a] == ca.OP_ADD and all(b in angles for b in srcs[a])}
+    inputs = [ca.SX.sym(fun.name_in(i), fun.sparsity_in(i)) for i in range(fun.n_in())]
+    value: dict[int, Any] = {}  # per instruction
+    work: dict[int, Any] = {}  # per work slot, as the algorithm overwrites it
+    res = [[ca.SX(0)] * fun.nnz_out(i) for i in range(fun.n_out())]
+    for k, op in enumerate(ops):
+        if op == ca.OP_OUTPUT:
+            res[outs[k][0]][outs[k][1]] = work[ins[k][0]]
+            continue
+        if op == ca.OP_INPUT:
+            v = inputs[ins[k][0]].nz[ins[k][1]]
+        elif op == ca.OP_CONST:
+            v = ca.SX(fun.instruction_constant(k))
+        elif op in (ca.OP_SIN, ca.OP_COS) and srcs[k][0] in sums:
+            a, b = (value[j] for j in srcs[srcs[k][0]])
+            if op == ca.OP_SIN:
+                v = ca.sin(a) * ca.cos(b) + ca.cos(a) * ca.sin(b)
+            else:
+                v = ca.cos(a) * ca.cos(b) - ca.sin(a) * ca.sin(b)
+        else:
+            x = [work[i] for i in ins[k]]
+            v = ca.SX.unary(op, x[0]) if len(x) == 1 else ca.SX.binary(op, x[0], x[1])
+        value[k] = work[outs[k][0]] = v
+    shaped = []
+    for i, nz in enumerate(res):
+        m = ca.SX(fun.sparsity_out(i))
+        for j, v in enumerate(nz):
+            m.nz[j] = v
+        shaped.append(m)
+    return ca.Function(fun.name(), inputs, shaped,
+                       [fun.name_in(i) for i in range(fun.n_in())],
+                       [fun.name_out(i) for i in range(fun.n_out())], {"cse": True})
+
+
 class RolloutLike(Protocol):
     """What :class:`TrialMap` uses of a :class:`rcopt.simulation.ClosedLoopRollout`."""
 
@@ -673,7 +737,11 @@ class TrialMap:
         held = ca.SX.sym("held", 2 * n)
         st = ca.SX.sym("stages", m3)
         par = ca.SX.sym("params", self._n_params)
-        x_next, _, sig = rollout.step(xs, acc, held, st, par)
+        # Differences to the rollout's step: sin and cos of a sum of two angles by the
+        # addition theorems (_trig_of_sums), checked against the step below
+        step_fun = _trig_of_sums(rollout.step) if rollout.step.is_a("SXFunction") else (
+            rollout.step)
+        x_next, _, sig = step_fun(xs, acc, held, st, par)
         e = sig[:n]
         dx, du = ca.SX.sym("dx", nx), ca.SX.sym("du", n)
         lam, w = ca.SX.sym("lam_next", nx), ca.SX.sym("w", n)
@@ -709,6 +777,14 @@ class TrialMap:
         vals = [0.1 * rng.standard_normal(both.size1_in(i)) for i in range(both.n_in())]
         vals[3] = 1.0 + rng.random(both.size1_in(3))  # gains > 0
         ref = [np.asarray(o, dtype=float).ravel() for o in both(*vals)]
+        x_plain = ca.Function("x_next_plain", [xs, acc, held, st, par],
+                              [rollout.step(xs, acc, held, st, par)[0]])
+        x_ref = np.asarray(x_plain(vals[0], np.zeros(acc.numel()), *vals[1:4]),
+                           dtype=float).ravel()
+        if np.all(np.isfinite(x_ref)) and not np.allclose(ref[0], x_ref, rtol=1e-12,
+                                                         atol=1e-14):
+            raise NotImplementedError("the step with the addition theorems differs from "
+                                      "the rollout's step at a test point.")
         x_, h_, s_, p_, l_, w_, dx_, du_ = vals
         x_next_t, tape_t = step(x_, h_, s_, p_)
         got = [x_next_t, *vjp(l_, tape_t, x_, h_, s_, p_, w_),
