@@ -401,31 +401,58 @@ class TapeGraph:
         end = stages[2 * m3 // 3 :, N - 1]
         self._stage_end = ca.vertcat(end, end, end)  # the last sample's, as in the rollout
 
-    def vjp(self, w: ca.MX) -> ca.MX:
+    def vjp(self, w: ca.MX, *, then: tuple[ca.Function, Any, list[ca.MX]] | None = None
+            ) -> Any:
         r""":math:`J^T w`, shape (n, N + 1), for w of shape (n, N + 1): the adjoint swept back
         from :math:`\lambda_N = C_N^T w_N`, :math:`(J^T w)_k = B_k^T\lambda_{k+1}`, and 0 at
-        t_N (u_l(t_N) acts on nothing)."""
+        t_N (u_l(t_N) acts on nothing).
+
+        ``then = (f, a_N, inputs)``: a second backward recursion run in the same sweep,
+        step k after the adjoint's, ``f(a_{k+1}, *inputs_k, (J^T w)_k) -> (a_k, y_k)`` (an
+        SX function; ``inputs`` of one column per step); returns ``(J^T w, Y)``, Y of shape
+        (rows of y, N): one pass over the trial instead of two.
+        """
         tm = self._tm
         N, nx, n = tm.n_steps, tm.nx, tm.n_joints
         vjp_step = tm._tape_parts[4]
         lam_N, _ = vjp_step(self.x[:, N], self._held[:, N], self._stage_end, self._params,
                             ca.DM.zeros(nx), w[:, N])
-        _, G = tm._tape_sweep_funs[1](lam_N, self.tape, self.x[:, :N], self._held[:, :N],
-                                       self._stages, self._params, w[:, :N])
-        return ca.horzcat(G, ca.DM.zeros(n, 1))
+        args = [self.tape, self.x[:, :N], self._held[:, :N], self._stages, self._params,
+                w[:, :N]]
+        if then is None:
+            _, G = tm._tape_sweep_funs[1](lam_N, *args)
+            return ca.horzcat(G, ca.DM.zeros(n, 1))
+        f, a_N, inputs = then
+        sweep = tm._chained_sweep("vjp", f)
+        _, G, Y = sweep(ca.vertcat(lam_N, a_N), *args, *inputs)
+        return ca.horzcat(G, ca.DM.zeros(n, 1)), Y
 
-    def jvp(self, du: ca.MX) -> ca.MX:
+    def jvp(self, du: ca.MX | None, *, before: tuple[ca.Function, Any, list[ca.MX]] | None
+            = None) -> Any:
         r""":math:`J\,\delta u`, shape (n, N + 1), for du of shape (n, N + 1): the tangent
-        swept forward from :math:`\delta x_0 = 0`."""
+        swept forward from :math:`\delta x_0 = 0`.
+
+        ``before = (f, a_0, inputs)`` (du None): the direction made in the same sweep by a
+        forward recursion ``f(a_k, *inputs_k) -> (a_{k+1}, du_k)`` (an SX function), step k
+        before the tangent's; returns ``(J du, DU)``, DU of shape (n, N) (du at t_N acts on
+        nothing).
+        """
         tm = self._tm
         N, nx, n = tm.n_steps, tm.nx, tm.n_joints
         jvp_step = tm._tape_parts[3]
-        dX, dE = tm._tape_sweep_funs[2](ca.DM.zeros(nx), self.tape, self.x[:, :N],
-                                        self._held[:, :N], self._stages, self._params,
-                                        du[:, :N])
+        args = [self.tape, self.x[:, :N], self._held[:, :N], self._stages, self._params]
+        if before is None:
+            dX, dE = tm._tape_sweep_funs[2](ca.DM.zeros(nx), *args, du[:, :N])
+            DU = None
+        else:
+            f, a_0, inputs = before
+            sweep = tm._chained_sweep("jvp", f)
+            acc, dE, DU = sweep(ca.vertcat(a_0, ca.DM.zeros(nx)), *args, *inputs)
+            dX = acc[f.size1_in(0):, :]
         _, dE_N = jvp_step(dX[:, N - 1], self.x[:, N], self._held[:, N], self._stage_end,
                            self._params, ca.DM.zeros(n))
-        return ca.horzcat(dE, dE_N)
+        Jdu = ca.horzcat(dE, dE_N)
+        return Jdu if before is None else (Jdu, DU)
 
 
 class TrialMap:
@@ -565,6 +592,8 @@ class TrialMap:
         self._tape_possible = True
         self.n_tape = 0
         self._tape_sweep_funs: tuple[ca.Function, ca.Function, ca.Function] | None = None
+        self._tape_steps: tuple[ca.Function, ca.Function, ca.Function] | None = None
+        self._chained: dict[tuple[str, str], ca.Function] = {}
         self._tape_funs: tuple[ca.Function, ca.Function, ca.Function] | None = None
         self.tape_build_s = 0.0
 
@@ -665,6 +694,7 @@ class TrialMap:
             return False
         n, nx, N, m3 = self.n_joints, self.nx, self.n_steps, self._stage_width
         self.n_tape = n_tape = tstep.size1_out(1)
+        self._tape_steps = (tstep, tvjp, tjvp)
         # params (input 3 of the step, 5 of its derivatives) is the same at every step
         self._tape_sweep_funs = (
             accumulate("trial_tape_steps", tstep, N, fixed=(3,)),
@@ -695,6 +725,38 @@ class TrialMap:
         self.tape_function, self.vjp_tape_function, self.jvp_tape_function = forward, vjp, jvp
         self.tape_build_s = time.perf_counter() - t0
         return True
+
+    def _chained_sweep(self, kind: str, f: ca.Function) -> ca.Function:
+        """The tape's reverse (``kind = "vjp"``) or tangent (``"jvp"``) sweep with a second
+        recursion ``f`` in the same step (:meth:`TapeGraph.vjp`, :meth:`TapeGraph.jvp`),
+        built once per ``f``."""
+        key = (kind, f.name())
+        if key in self._chained:
+            return self._chained[key]
+        _, tvjp, tjvp = self._tape_steps
+        n, nx = self.n_joints, self.nx
+        na = f.size1_in(0)
+        step = tvjp if kind == "vjp" else tjvp
+        acc = ca.SX.sym("acc", nx + na)
+        common = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(1, 6)]
+        extra = [ca.SX.sym(f.name_in(i), f.sparsity_in(i))
+                 for i in range(1, f.n_in() - (kind == "vjp"))]
+        if kind == "vjp":  # the adjoint's step, then f's with (J^T w)_k
+            w = ca.SX.sym("w", n)
+            lam, g = step(acc[:nx], *common, w)
+            a, y = f(acc[nx:], *extra, g)
+            fun = ca.Function(f"step_vjp_tape_{f.name()}", [acc, *common, w, *extra],
+                              [ca.vertcat(lam, a), g, y], {"cse": True})
+            sweep = accumulate(f"trial_vjp_tape_{f.name()}", fun, self.n_steps,
+                               reverse=True, fixed=(5,))
+        else:  # f's step makes du_k, then the tangent's step with it
+            a, du = f(acc[:na], *extra)
+            dx, de = step(acc[na:], *common, du)
+            fun = ca.Function(f"step_jvp_tape_{f.name()}", [acc, *common, *extra],
+                              [ca.vertcat(a, dx), de, du], {"cse": True})
+            sweep = accumulate(f"trial_jvp_tape_{f.name()}", fun, self.n_steps, fixed=(5,))
+        self._chained[key] = sweep
+        return sweep
 
     def tape_graph(self, x0: ca.MX, held: ca.MX, stages: ca.MX, params: ca.MX, *,
                    x: ca.MX | None = None, tape: ca.MX | None = None) -> TapeGraph:

@@ -69,16 +69,21 @@ keeps what the gradient law adds, the adjoint and the exact step of the current 
 trial map with Q_e = 1 and R = ``preconditioner_weight``, ``adjoint_around = "each-trial" |
 "first-trial"`` :attr:`adjoint_around` (:func:`rcopt.simulation.learning_law`).
 
-**Cost of an update.** ``"norm"``: one VJP, i.e. one forward sweep of the model's trial and
-one reverse sweep (compiled; the power method runs once, at the first update). The
-line-search rules around each trial need G^T e and then G p at the same point: the forward
-sweep keeps a tape of the step's expensive primal values (sines, cosines, divisions: the
-partial derivatives the adjoint and the tangent read), and the reverse sweep
-(:meth:`~rcopt.learning.TrialMap.vjp_and_tape`) and the tangent sweep
-(:meth:`~rcopt.learning.TrialMap.jvp_from_tape`) then compute none of them again; with a
-preconditioner, one sweep of :class:`InverseHessianSweep` (the feed-forward recursion with
-e = 0, u_l = 0). With ``adjoint_around = "first trial"`` the products are the stored
-linearisation's (two LTV sweeps), cheaper than a trial. Every product equals the plain
+**Cost of an update.** Around each trial the whole update is one compiled CasADi function
+(:meth:`GradientILC._build_update`): the model's trial by a forward sweep that keeps a tape of
+the step's expensive primal values (sine-cosine pairs and divisions: the partial derivatives
+the adjoint and the tangent read), the reverse sweep for G^T e from that tape
+(:meth:`~rcopt.learning.TrialMap.tape_graph`), for the line-search rules H^-1 g
+(:meth:`InverseHessianSweep.expression`, the feed-forward recursion with e = 0, u_l = 0), the
+conjugate direction and its restart, the tangent sweep for G p from the same tape, and the
+slope and curvature as dot products in the graph; the tape never leaves the generated code
+and nothing is reversed (the backward sweeps read their inputs in time order,
+:func:`~rcopt.learning._trial_map.accumulate`). ``"norm"``: the forward and reverse sweeps
+alone (the power method runs once, at the first update, on the plain products). With
+``adjoint_around = "first trial"`` the products are the stored linearisation's (two LTV
+sweeps), cheaper than a trial. A step that is not made of scalar operations (no tape) takes
+the plain :meth:`~rcopt.learning.TrialMap.vjp_and_states` and
+:meth:`~rcopt.learning.TrialMap.jvp_at_states`. Every product equals the plain
 :meth:`~rcopt.learning.TrialMap.vjp`, :meth:`~rcopt.learning.TrialMap.jvp` and
 :meth:`~rcopt.learning.NormOptimalSolver.apply_inverse_hessian` to round-off.
 docs/learning.md measures each against the plant trial it updates.
@@ -146,6 +151,9 @@ class InverseHessianSweep:
         fwd = ca.Function("inverse_hessian_forward_step", [dx, a, b, kv, hvk],
                           [A @ dx + B @ du, -du], ["dx", "A", "B", "K", "Hinv_v"],
                           ["dx_next", "z"], {"cse": True})
+        #: The backward and forward steps, for a law's graph that runs them inside its own
+        #: sweeps (:meth:`rcopt.learning.TapeGraph.vjp`, ``then``; ``jvp``, ``before``).
+        self.steps = (back, fwd)
         self._sweeps = (accumulate("inverse_hessian_backward", back, N, reverse=True),
                         accumulate("inverse_hessian_forward", fwd, N))
         tables = self.table_symbols()
@@ -177,10 +185,15 @@ class InverseHessianSweep:
         """:math:`H^{-1}g` as an expression: ``tables`` of :meth:`table_symbols`, g of shape
         (n, N + 1) (one column per sample), ``r_plus_s`` (n, 1); shape (n, N + 1)."""
         N, nx = self.n_steps, self.nx
-        back, fwd = self._sweeps
-        _, hv = back(ca.DM.zeros(nx), *tables, g[:, :N])
-        _, z = fwd(ca.DM.zeros(nx), *tables[:3], hv)
-        return ca.horzcat(z, g[:, N] / r_plus_s)
+        _, hv = self._sweeps[0](ca.DM.zeros(nx), *tables, g[:, :N])
+        return self.forward_expression(tables, hv, g, r_plus_s)
+
+    def forward_expression(self, tables: list[ca.MX], hv: ca.MX, g: ca.MX, r_plus_s: ca.MX
+                           ) -> ca.MX:
+        """The forward half of :meth:`expression`: z from the backward pass's
+        :math:`H_{uu,k}^{-1}v_k` (``hv``, shape (n, N)), shape (n, N + 1)."""
+        _, z = self._sweeps[1](ca.DM.zeros(self.nx), *tables[:3], hv)
+        return ca.horzcat(z, g[:, self.n_steps] / r_plus_s)
 
     @staticmethod
     def inputs(gains: NormOptimalGains) -> list[np.ndarray]:
@@ -427,18 +440,27 @@ class GradientILC:
         e = ca.MX.sym("e", n, N + 1)
         ins, names = [x0, u, d, stages, params, e], ["x0", "u_l", "d", "stages", "params", "e"]
         graph = tm.tape_graph(x0, ca.vertcat(u, d), stages, params)
-        g = graph.vjp(e)  # G^T e, one reverse sweep from the tape
         name = "gradient_update_" + self.step_rule.replace("-", "_")
         if self.step_rule == "norm":
+            g = graph.vjp(e)  # G^T e, one reverse sweep from the tape
             return self._compiled(ca.Function(name, ins, [g], names, ["g"]))
-        z = g
-        if pre is not None:
+        Gp = None
+        if pre is None:
+            g = z = graph.vjp(e)
+        else:
             tables = pre.table_symbols()
             rs = ca.MX.sym("r_plus_s", n)
-            z = pre.expression(tables, g, rs)  # H^-1 G^T e
             ins += [*tables, rs]
             names += ["A", "B", "K", "Hinv", "r_plus_s"]
             name += "_model_inverse"
+            back, fwd = pre.steps
+            # G^T e and the backward half of H^-1 G^T e in one reverse sweep
+            g, hv = graph.vjp(e, then=(back, ca.DM.zeros(nx), tables))
+            if self.step_rule == "line-search":  # p = z: its forward half in the tangent's
+                Gp, z_N = graph.jvp(None, before=(fwd, ca.DM.zeros(nx), [*tables[:3], hv]))
+                z = ca.horzcat(z_N, g[:, N] / rs)
+            else:
+                z = pre.forward_expression(tables, hv, g, rs)
         p = z
         if self.step_rule == "conjugate":
             g_prev, z_prev = ca.MX.sym("g_prev", n, N + 1), ca.MX.sym("z_prev", n, N + 1)
@@ -449,7 +471,8 @@ class GradientILC:
                 0.0, ca.dot(g - g_prev, z) / ca.dot(g_prev, z_prev)), 0.0)
             conj = z + gamma * p_prev
             p = ca.if_else(ca.dot(g, conj) > 0.0, conj, z)  # not a descent direction: restart
-        Gp = graph.jvp(p)  # G p, the tangent sweep from the same tape
+        if Gp is None:
+            Gp = graph.jvp(p)  # G p, the tangent sweep from the same tape
         return self._compiled(ca.Function(
             name, ins, [g, z, p, ca.dot(g, p), ca.dot(Gp, Gp)], names,
             ["g", "z", "p", "slope", "curvature"]))
