@@ -152,7 +152,7 @@ class InverseHessianSweep:
                           [A @ dx + B @ du, -du], ["dx", "A", "B", "K", "Hinv_v"],
                           ["dx_next", "z"], {"cse": True})
         #: The backward and forward steps, for a law's graph that runs them inside its own
-        #: sweeps (:meth:`rcopt.learning.TapeGraph.vjp`, ``then``; ``jvp``, ``before``).
+        #: sweeps (:meth:`rcopt.learning._trial_map.TapeGraph.vjp`, ``then``; ``jvp``, ``before``).
         self.steps = (back, fwd)
         self._sweeps = (accumulate("inverse_hessian_backward", back, N, reverse=True),
                         accumulate("inverse_hessian_forward", fwd, N))
