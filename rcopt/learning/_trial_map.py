@@ -50,16 +50,19 @@ from rcopt._native import compile_and_load
 from rcopt._validation import check_choice
 from rcopt.errors import BuildError, CompilerNotFoundError, InputError
 
-__all__ = ["RolloutLike", "TrialPoint", "TrialMap", "LTVLinearisation", "TrialTape"]
+__all__ = ["RolloutLike", "TrialPoint", "TrialMap", "LTVLinearisation", "TrialTape", "TapeGraph",
+           "accumulate"]
 
 #: Flags for the derivative code (those of the rollout).
 CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
 #: Flags of the JVP and VJP sweeps (a gradient law's update runs one or two per trial): GCC
 #: may reassociate sums and use reciprocals (not -ffast-math: no flush-to-zero and no
 #: finite-math assumption), about 10 % faster; the products change in the round-off only
-#: (3e-15 of their largest entry on painting).
+#: (3e-15 of their largest entry on painting). -fno-semantic-interposition lets GCC inline
+#: the generated code's own helpers (casadi_copy, casadi_sq), which -fPIC otherwise calls
+#: through the PLT, several times per step (no change to any value).
 SWEEP_CFLAGS = (*CFLAGS, "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math",
-                "-freciprocal-math", "-fno-math-errno")
+                "-freciprocal-math", "-fno-math-errno", "-fno-semantic-interposition")
 
 
 #: mapaccum's nesting for the tape sweeps: a tower of unrolled loops of at most this many
@@ -73,6 +76,78 @@ TAPE_UNROLL = {"base": 80}
 #: square root, ...) are computed once, in the forward sweep.
 _CHEAP_OPS = frozenset((ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_NEG, ca.OP_SQ, ca.OP_TWICE,
                         ca.OP_ASSIGN))
+
+
+def accumulate(
+    name: str, fun: ca.Function, n_steps: int, *, reverse: bool = False,
+    fixed: tuple[int, ...] = (), base: int = TAPE_UNROLL["base"],
+) -> ca.Function:
+    r"""``fun`` run over ``n_steps`` steps with its first input carried from step to step, as
+    ``fun.mapaccum(name, n_steps, [0], [0])``, forwards or (``reverse``) backwards in time.
+
+    Input 0 of ``fun`` is the accumulator a, output 0 its next value; the inputs in ``fixed``
+    are the same at every step (passed once, not stacked); every other input and output is
+    stacked, one column per step, in time order. Forwards, step k maps a_k to a_{k+1};
+    backwards (an adjoint sweep), step k maps a_{k+1} to a_k, from k = N - 1 down to 0, and
+    reads its inputs from column k: the data stay in time order, so no input is reversed
+    (reversing a trial's columns costs about as much as a sweep, in numpy or as an index
+    table in the generated code). Output 0 holds, in column k, the accumulator that step k
+    returned.
+
+    The steps are grouped as mapaccum groups them (its ``base`` option): a tower of named
+    functions of at most ``base`` calls each (``{name}_{size}``); each level copies its inputs
+    and outputs once, so fewer levels copy less (:data:`TAPE_UNROLL`).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> a, x = ca.MX.sym("a"), ca.MX.sym("x")
+    >>> f = ca.Function("f", [a, x], [2 * a + x, a])
+    >>> F = accumulate("F", f, 3, reverse=True)
+    >>> [float(v) for v in F(1.0, ca.DM([[1, 2, 3]]))[0].nz]  # a_3 = 1, a_k = 2 a_{k+1} + x_k
+    [25.0, 12.0, 5.0]
+    """
+    n_in, n_out = fun.n_in(), fun.n_out()
+    if n_steps < 1:
+        raise InputError(f"{name}: n_steps = {n_steps}; expected at least one step.")
+    if 0 in fixed:
+        raise InputError(f"{name}: input 0 is the accumulator; expected it not in fixed.")
+    levels: dict[int, ca.Function] = {}
+
+    def level(size: int) -> ca.Function:
+        if size in levels:
+            return levels[size]
+        if size <= base:
+            sizes, parts = [1] * size, [fun] * size
+        else:
+            sub = base
+            while sub * base < size:
+                sub *= base
+            q, rem = divmod(size, sub)
+            sizes = [sub] * q + ([rem] if rem else [])
+            parts = [level(s) for s in sizes]
+        acc = ca.MX.sym(fun.name_in(0), fun.sparsity_in(0))
+        fixed_in = {i: ca.MX.sym(fun.name_in(i), fun.sparsity_in(i)) for i in fixed}
+        stacked = {i: [ca.MX.sym(f"{fun.name_in(i)}_{j}", fun.size1_in(i), s)
+                       for j, s in enumerate(sizes)]
+                   for i in range(1, n_in) if i not in fixed}
+        outs: list[list[Any]] = [[None] * len(sizes) for _ in range(n_out)]
+        a = acc
+        for j in (reversed(range(len(sizes))) if reverse else range(len(sizes))):
+            res = parts[j].call([a, *(fixed_in[i] if i in fixed else stacked[i][j]
+                                      for i in range(1, n_in))])
+            for o in range(n_out):
+                outs[o][j] = res[o]
+            a = res[0] if sizes[j] == 1 else res[0][:, 0 if reverse else sizes[j] - 1]
+        ins = [acc, *(fixed_in[i] if i in fixed else ca.horzcat(*stacked[i])
+                      for i in range(1, n_in))]
+        levels[size] = ca.Function(
+            f"{name}_{size}" if size != n_steps else name, ins,
+            [ca.horzcat(*o) for o in outs], [fun.name_in(i) for i in range(n_in)],
+            [fun.name_out(o) for o in range(n_out)])
+        return levels[size]
+
+    return level(int(n_steps))
 
 
 def _split_at_tape(
@@ -186,6 +261,70 @@ def _split_at_tape(
     return inputs, tape, tape_symbols, shaped(res_p), shaped(res_d)
 
 
+def _trig_of_sums(fun: ca.Function) -> ca.Function:
+    r"""``fun`` (SX, scalar operations) with :math:`\sin(a + b)` and :math:`\cos(a + b)`
+    computed from the sines and cosines of a and b when the function takes those anyway,
+
+    .. math::
+
+        \sin(a + b) = \sin a\cos b + \cos a\sin b, \qquad
+        \cos(a + b) = \cos a\cos b - \sin a\sin b :
+
+    a planar arm's gravity needs :math:`\cos(q_1 + q_2)` beside :math:`\cos q_1` and
+    :math:`\cos q_2`, so an RK4 step of the two-link arm takes 8 sine-cosine pairs instead
+    of 12 (sincos is the largest part of the forward sweep with the tape) and its tape has
+    40 values instead of 48. The values change in the round-off only. Other operations are
+    replayed as they are.
+    """
+    n_instr = fun.n_instructions()
+    ops = [fun.instruction_id(k) for k in range(n_instr)]
+    ins = [fun.instruction_input(k) for k in range(n_instr)]
+    outs = [fun.instruction_output(k) for k in range(n_instr)]
+    slot: dict[int, int] = {}
+    srcs: dict[int, list[int]] = {}
+    for k, op in enumerate(ops):
+        if op == ca.OP_CALL:
+            raise NotImplementedError(f"{fun.name()}: instruction {k} is a call.")
+        if op == ca.OP_OUTPUT:
+            continue
+        if op not in (ca.OP_INPUT, ca.OP_CONST):
+            srcs[k] = [slot[i] for i in ins[k]]
+        slot[outs[k][0]] = k
+    angles = {srcs[k][0] for k, op in enumerate(ops) if op in (ca.OP_SIN, ca.OP_COS)}
+    sums = {a for a in angles if ops[a] == ca.OP_ADD and all(b in angles for b in srcs[a])}
+    inputs = [ca.SX.sym(fun.name_in(i), fun.sparsity_in(i)) for i in range(fun.n_in())]
+    value: dict[int, Any] = {}  # per instruction
+    work: dict[int, Any] = {}  # per work slot, as the algorithm overwrites it
+    res = [[ca.SX(0)] * fun.nnz_out(i) for i in range(fun.n_out())]
+    for k, op in enumerate(ops):
+        if op == ca.OP_OUTPUT:
+            res[outs[k][0]][outs[k][1]] = work[ins[k][0]]
+            continue
+        if op == ca.OP_INPUT:
+            v = inputs[ins[k][0]].nz[ins[k][1]]
+        elif op == ca.OP_CONST:
+            v = ca.SX(fun.instruction_constant(k))
+        elif op in (ca.OP_SIN, ca.OP_COS) and srcs[k][0] in sums:
+            a, b = (value[j] for j in srcs[srcs[k][0]])
+            if op == ca.OP_SIN:
+                v = ca.sin(a) * ca.cos(b) + ca.cos(a) * ca.sin(b)
+            else:
+                v = ca.cos(a) * ca.cos(b) - ca.sin(a) * ca.sin(b)
+        else:
+            x = [work[i] for i in ins[k]]
+            v = ca.SX.unary(op, x[0]) if len(x) == 1 else ca.SX.binary(op, x[0], x[1])
+        value[k] = work[outs[k][0]] = v
+    shaped = []
+    for i, nz in enumerate(res):
+        m = ca.SX(fun.sparsity_out(i))
+        for j, v in enumerate(nz):
+            m.nz[j] = v
+        shaped.append(m)
+    return ca.Function(fun.name(), inputs, shaped,
+                       [fun.name_in(i) for i in range(fun.n_in())],
+                       [fun.name_out(i) for i in range(fun.n_out())], {"cse": True})
+
+
 class RolloutLike(Protocol):
     """What :class:`TrialMap` uses of a :class:`rcopt.simulation.ClosedLoopRollout`."""
 
@@ -240,6 +379,82 @@ class TrialTape:
     shape (N, n_tape)."""
 
 
+class TapeGraph:
+    """A trial of the model's loop with its tape, as CasADi expressions
+    (:meth:`TrialMap.tape_graph`): the states and the tape, and the products :math:`J^T w`
+    and :math:`J v` at that point by the sweeps that read the tape.
+
+    Attributes
+    ----------
+    x : casadi.MX, shape (nx, N + 1)
+        The states at the samples.
+    tape : casadi.MX, shape (n_tape, N)
+        Per step, the primal values its tangent and adjoint read.
+    """
+
+    def __init__(self, trial_map: TrialMap, x: ca.MX, tape: ca.MX, held: ca.MX,
+                 stages: ca.MX, params: ca.MX) -> None:
+        self._tm = trial_map
+        self.x, self.tape = x, tape
+        self._held, self._stages, self._params = held, stages, params
+        N, m3 = trial_map.n_steps, trial_map._stage_width
+        end = stages[2 * m3 // 3 :, N - 1]
+        self._stage_end = ca.vertcat(end, end, end)  # the last sample's, as in the rollout
+
+    def vjp(self, w: ca.MX, *, then: tuple[ca.Function, Any, list[ca.MX]] | None = None
+            ) -> Any:
+        r""":math:`J^T w`, shape (n, N + 1), for w of shape (n, N + 1): the adjoint swept back
+        from :math:`\lambda_N = C_N^T w_N`, :math:`(J^T w)_k = B_k^T\lambda_{k+1}`, and 0 at
+        t_N (u_l(t_N) acts on nothing).
+
+        ``then = (f, a_N, inputs)``: a second backward recursion run in the same sweep,
+        step k after the adjoint's, ``f(a_{k+1}, *inputs_k, (J^T w)_k) -> (a_k, y_k)`` (an
+        SX function; ``inputs`` of one column per step); returns ``(J^T w, Y)``, Y of shape
+        (rows of y, N): one pass over the trial instead of two.
+        """
+        tm = self._tm
+        N, nx, n = tm.n_steps, tm.nx, tm.n_joints
+        vjp_step = tm._tape_parts[4]
+        lam_N, _ = vjp_step(self.x[:, N], self._held[:, N], self._stage_end, self._params,
+                            ca.DM.zeros(nx), w[:, N])
+        args = [self.tape, self.x[:, :N], self._held[:, :N], self._stages, self._params,
+                w[:, :N]]
+        if then is None:
+            _, G = tm._tape_sweep_funs[1](lam_N, *args)
+            return ca.horzcat(G, ca.DM.zeros(n, 1))
+        f, a_N, inputs = then
+        sweep = tm._chained_sweep("vjp", f)
+        _, G, Y = sweep(ca.vertcat(lam_N, a_N), *args, *inputs)
+        return ca.horzcat(G, ca.DM.zeros(n, 1)), Y
+
+    def jvp(self, du: ca.MX | None, *, before: tuple[ca.Function, Any, list[ca.MX]] | None
+            = None) -> Any:
+        r""":math:`J\,\delta u`, shape (n, N + 1), for du of shape (n, N + 1): the tangent
+        swept forward from :math:`\delta x_0 = 0`.
+
+        ``before = (f, a_0, inputs)`` (du None): the direction made in the same sweep by a
+        forward recursion ``f(a_k, *inputs_k) -> (a_{k+1}, du_k)`` (an SX function), step k
+        before the tangent's; returns ``(J du, DU)``, DU of shape (n, N) (du at t_N acts on
+        nothing).
+        """
+        tm = self._tm
+        N, nx, n = tm.n_steps, tm.nx, tm.n_joints
+        jvp_step = tm._tape_parts[3]
+        args = [self.tape, self.x[:, :N], self._held[:, :N], self._stages, self._params]
+        if before is None:
+            dX, dE = tm._tape_sweep_funs[2](ca.DM.zeros(nx), *args, du[:, :N])
+            DU = None
+        else:
+            f, a_0, inputs = before
+            sweep = tm._chained_sweep("jvp", f)
+            acc, dE, DU = sweep(ca.vertcat(a_0, ca.DM.zeros(nx)), *args, *inputs)
+            dX = acc[f.size1_in(0):, :]
+        _, dE_N = jvp_step(dX[:, N - 1], self.x[:, N], self._held[:, N], self._stage_end,
+                           self._params, ca.DM.zeros(n))
+        Jdu = ca.horzcat(dE, dE_N)
+        return Jdu if before is None else (Jdu, DU)
+
+
 class TrialMap:
     """The model's trial map u_l -> e with forward, JVP, VJP and linearisation.
 
@@ -268,10 +483,10 @@ class TrialMap:
         x of the trial (from ``trial_vjp`` at the same point), without the forward sweep.
     tape_function, vjp_tape_function, jvp_tape_function : casadi.Function
         After :meth:`enable_tape`: ``trial_tape(x0, u_l, d, stages, params) -> (x, tape)``
-        (x of shape (nx, N + 1), tape (n_tape, N)), ``trial_vjp_tape(tape_rev, x_rev,
-        held_rev, stages_rev, params, x_N, held_N, stage_end, w_N, w_rev) -> JTw_rev`` (the
-        reverse sweep, steps N - 1 .. 0) and ``trial_jvp_tape(tape, x, u_l, d, stages, params,
-        du) -> Jdu``: the products of :meth:`vjp_and_tape` and :meth:`jvp_from_tape`.
+        (x of shape (nx, N + 1), tape (n_tape, N)), ``trial_vjp_tape(tape, x, u_l, d,
+        stages, params, w) -> JTw`` (the reverse sweep, steps N - 1 .. 0, reading its inputs
+        in time order) and ``trial_jvp_tape(tape, x, u_l, d, stages, params, du) -> Jdu``:
+        the products of :meth:`vjp_and_tape` and :meth:`jvp_from_tape`.
     n_tape : int
         Values per step on the tape (0 before :meth:`enable_tape`).
     backend : str
@@ -376,6 +591,9 @@ class TrialMap:
         self._tape_parts = (rollout, backend, step, jvp_step, vjp_step)
         self._tape_possible = True
         self.n_tape = 0
+        self._tape_sweep_funs: tuple[ca.Function, ca.Function, ca.Function] | None = None
+        self._tape_steps: tuple[ca.Function, ca.Function, ca.Function] | None = None
+        self._chained: dict[tuple[str, str], ca.Function] = {}
         self._tape_funs: tuple[ca.Function, ca.Function, ca.Function] | None = None
         self.tape_build_s = 0.0
 
@@ -436,10 +654,11 @@ class TrialMap:
         return jvp, vjp, step
 
     def enable_tape(self) -> bool:
-        """Build (once; compiled as the other functions) :attr:`tape_function`,
-        :attr:`vjp_tape_function` and :attr:`jvp_tape_function`, the sweeps of
-        :meth:`vjp_and_tape` and :meth:`jvp_from_tape`. A law that takes a VJP and then a JVP
-        at one point calls this when it is made, so that the build is not in its first
+        """Build (once) :attr:`tape_function`, :attr:`vjp_tape_function` and
+        :attr:`jvp_tape_function`, the sweeps of :meth:`vjp_and_tape` and
+        :meth:`jvp_from_tape` (compiled as the other functions at their first call), and the
+        steps :meth:`tape_graph` puts into a law's own graph. A law that takes a VJP and then
+        a JVP at one point calls this when it is made, so that the build is not in its first
         update.
 
         ``trial_tape`` is the forward sweep that also stores, per step, the expensive primal
@@ -450,10 +669,10 @@ class TrialMap:
         multiplications), where ``trial_vjp`` and ``trial_jvp_states`` compute the whole
         primal step again in each (its expensive operations are most of a sweep's time).
         A tape of every primal value the derivatives read (102 on painting) costs more to
-        store and reverse than it saves. The reverse sweep takes its inputs in reverse
-        time order, reversed by numpy (reversing inside the generated code goes through an
-        index table per entry and costs more than the sweep). The operations are the same
-        ones, so the products agree with :meth:`vjp` and :meth:`jvp` to round-off.
+        store than it saves. The reverse sweep reads the tape and the other inputs in time
+        order, from the last step to the first (:func:`accumulate` with ``reverse=True``):
+        nothing is reversed. The operations are the same ones, so the products agree with
+        :meth:`vjp` and :meth:`jvp` to round-off.
 
         Returns
         -------
@@ -462,73 +681,111 @@ class TrialMap:
             is not made of scalar operations alone (a call to another function in it), for
             which a caller uses :meth:`vjp_and_states` and :meth:`jvp_at_states`.
         """
-        if self._tape_funs is not None:
+        if self._tape_sweep_funs is not None:
             return True
         if not self._tape_possible:
             return False
         t0 = time.perf_counter()
-        rollout, _, _, jvp_step, vjp_step = self._tape_parts
+        rollout = self._tape_parts[0]
         try:
             tstep, tvjp, tjvp = self._build_taped_step(rollout)
         except NotImplementedError:
             self._tape_possible = False
             return False
         n, nx, N, m3 = self.n_joints, self.nx, self.n_steps, self._stage_width
-        n_tape = tstep.size1_out(1)
+        self.n_tape = n_tape = tstep.size1_out(1)
+        self._tape_steps = (tstep, tvjp, tjvp)
+        # params (input 3 of the step, 5 of its derivatives) is the same at every step
+        self._tape_sweep_funs = (
+            accumulate("trial_tape_steps", tstep, N, fixed=(3,)),
+            accumulate("trial_vjp_tape_sweep", tvjp, N, reverse=True, fixed=(5,)),
+            accumulate("trial_jvp_tape_sweep", tjvp, N, fixed=(5,)),
+        )
         x0 = ca.MX.sym("x0", nx)
         u = ca.MX.sym("u_l", N + 1, n)
         d = ca.MX.sym("d", N + 1, n)
         stages = ca.MX.sym("stages", m3, N)
         params = ca.MX.sym("params", self._n_params)
-        held_cols = ca.horzcat(u, d).T
-        X_next, T = tstep.mapaccum("trial_tape_steps", N, [0], [0], TAPE_UNROLL)(
-            x0, held_cols[:, :N], stages, params)
+        held = ca.horzcat(u, d).T
+        graph = self.tape_graph(x0, held, stages, params)
         forward = ca.Function(
-            "trial_tape", [x0, u, d, stages, params], [ca.horzcat(x0, X_next), T],
+            "trial_tape", [x0, u, d, stages, params], [graph.x, graph.tape],
             ["x0", "u_l", "d", "stages", "params"], ["x", "tape"],
         )
-        # reverse sweep, inputs in reverse time order: column j is step N - 1 - j
-        tape_rev = ca.MX.sym("tape_rev", n_tape, N)
-        x_rev = ca.MX.sym("x_rev", nx, N)
-        held_rev = ca.MX.sym("held_rev", 2 * n, N)
-        stages_rev = ca.MX.sym("stages_rev", m3, N)
-        w_rev = ca.MX.sym("w_rev", n, N)
-        x_N, held_N = ca.MX.sym("x_N", nx), ca.MX.sym("held_N", 2 * n)
-        stage_end, w_N = ca.MX.sym("stage_end", m3), ca.MX.sym("w_N", n)
-        lam_N, _ = vjp_step(x_N, held_N, stage_end, params, ca.DM.zeros(nx), w_N)
-        _, G_rev = tvjp.mapaccum("trial_vjp_tape_sweep", N, [0], [0], TAPE_UNROLL)(
-            lam_N, tape_rev, x_rev, held_rev, stages_rev, params, w_rev)
-        vjp = ca.Function(
-            "trial_vjp_tape",
-            [tape_rev, x_rev, held_rev, stages_rev, params, x_N, held_N, stage_end, w_N,
-             w_rev], [G_rev],
-            ["tape_rev", "x_rev", "held_rev", "stages_rev", "params", "x_N", "held_N",
-             "stage_end", "w_N", "w_rev"], ["JTw_rev"],
-        )
-        # tangent sweep in time order
-        du = ca.MX.sym("du", N + 1, n)
         tape = ca.MX.sym("tape", n_tape, N)
         x_in = ca.MX.sym("x", nx, N + 1)
-        end = stages[2 * m3 // 3 :, N - 1]
-        dX, dE = tjvp.mapaccum("trial_jvp_tape_sweep", N, [0], [0], TAPE_UNROLL)(
-            ca.DM.zeros(nx), tape, x_in[:, :N], held_cols[:, :N], stages, params,
-            du[:N, :].T)
-        _, dE_N = jvp_step(dX[:, N - 1], x_in[:, N], held_cols[:, N],
-                           ca.vertcat(end, end, end), params, ca.DM.zeros(n))
-        jvp = ca.Function(
-            "trial_jvp_tape", [tape, x_in, u, d, stages, params, du],
-            [ca.horzcat(dE, dE_N).T],
-            ["tape", "x", "u_l", "d", "stages", "params", "du"], ["Jdu"],
-        )
+        w = ca.MX.sym("w", N + 1, n)
+        du = ca.MX.sym("du", N + 1, n)
+        at = self.tape_graph(x0, held, stages, params, x=x_in, tape=tape)
+        names = ["tape", "x", "u_l", "d", "stages", "params"]
+        vjp = ca.Function("trial_vjp_tape", [tape, x_in, u, d, stages, params, w],
+                          [at.vjp(w.T).T], [*names, "w"], ["JTw"])
+        jvp = ca.Function("trial_jvp_tape", [tape, x_in, u, d, stages, params, du],
+                          [at.jvp(du.T).T], [*names, "du"], ["Jdu"])
         self.tape_function, self.vjp_tape_function, self.jvp_tape_function = forward, vjp, jvp
-        funs = [forward, vjp, jvp]
-        if self.backend == "compiled":
-            funs = [compile_and_load(f, SWEEP_CFLAGS, purpose="compile the trial map",
-                                     alternative="use backend='vm'")[0] for f in funs]
-        self._tape_funs = (funs[0], funs[1], funs[2])
-        self.n_tape = n_tape
         self.tape_build_s = time.perf_counter() - t0
         return True
+
+    def _chained_sweep(self, kind: str, f: ca.Function) -> ca.Function:
+        """The tape's reverse (``kind = "vjp"``) or tangent (``"jvp"``) sweep with a second
+        recursion ``f`` in the same step (:meth:`TapeGraph.vjp`, :meth:`TapeGraph.jvp`),
+        built once per ``f``."""
+        key = (kind, f.name())
+        if key in self._chained:
+            return self._chained[key]
+        _, tvjp, tjvp = self._tape_steps
+        n, nx = self.n_joints, self.nx
+        na = f.size1_in(0)
+        step = tvjp if kind == "vjp" else tjvp
+        acc = ca.SX.sym("acc", nx + na)
+        common = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(1, 6)]
+        extra = [ca.SX.sym(f.name_in(i), f.sparsity_in(i))
+                 for i in range(1, f.n_in() - (kind == "vjp"))]
+        if kind == "vjp":  # the adjoint's step, then f's with (J^T w)_k
+            w = ca.SX.sym("w", n)
+            lam, g = step(acc[:nx], *common, w)
+            a, y = f(acc[nx:], *extra, g)
+            fun = ca.Function(f"step_vjp_tape_{f.name()}", [acc, *common, w, *extra],
+                              [ca.vertcat(lam, a), g, y], {"cse": True})
+            sweep = accumulate(f"trial_vjp_tape_{f.name()}", fun, self.n_steps,
+                               reverse=True, fixed=(5,))
+        else:  # f's step makes du_k, then the tangent's step with it
+            a, du = f(acc[:na], *extra)
+            dx, de = step(acc[na:], *common, du)
+            fun = ca.Function(f"step_jvp_tape_{f.name()}", [acc, *common, *extra],
+                              [ca.vertcat(a, dx), de, du], {"cse": True})
+            sweep = accumulate(f"trial_jvp_tape_{f.name()}", fun, self.n_steps, fixed=(5,))
+        self._chained[key] = sweep
+        return sweep
+
+    def tape_graph(self, x0: ca.MX, held: ca.MX, stages: ca.MX, params: ca.MX, *,
+                   x: ca.MX | None = None, tape: ca.MX | None = None) -> TapeGraph:
+        """The model's trial with its tape as expressions, for a law to build its whole
+        update as one CasADi function (after :meth:`enable_tape`, which must have returned
+        True).
+
+        Parameters
+        ----------
+        x0 : casadi.MX, shape (nx, 1)
+            Initial state.
+        held : casadi.MX, shape (2 n, N + 1)
+            Per sample, u_l and then the torque d held over the step (one column per sample).
+        stages : casadi.MX, shape (3 m, N)
+            The stage table, one column per step.
+        params : casadi.MX, shape (3 n, 1)
+            Kp, Kd and the observer gain.
+        x, tape : casadi.MX, optional
+            The states (nx, N + 1) and the tape (n_tape, N) of a forward sweep at the same
+            point; default: the forward sweep's, in the graph.
+        """
+        if self._tape_sweep_funs is None:
+            raise InputError("tape_graph before enable_tape; expected enable_tape() to have "
+                             "returned True.")
+        forward = self._tape_sweep_funs[0]
+        if x is None or tape is None:
+            X_next, tape = forward(x0, held[:, : self.n_steps], stages, params)
+            x = ca.horzcat(x0, X_next)
+        return TapeGraph(self, x, tape, held, stages, params)
 
     def _build_taped_step(
         self, rollout: RolloutLike
@@ -542,7 +799,11 @@ class TrialMap:
         held = ca.SX.sym("held", 2 * n)
         st = ca.SX.sym("stages", m3)
         par = ca.SX.sym("params", self._n_params)
-        x_next, _, sig = rollout.step(xs, acc, held, st, par)
+        # Differences to the rollout's step: sin and cos of a sum of two angles by the
+        # addition theorems (_trig_of_sums), checked against the step below
+        step_fun = _trig_of_sums(rollout.step) if rollout.step.is_a("SXFunction") else (
+            rollout.step)
+        x_next, _, sig = step_fun(xs, acc, held, st, par)
         e = sig[:n]
         dx, du = ca.SX.sym("dx", nx), ca.SX.sym("du", n)
         lam, w = ca.SX.sym("lam_next", nx), ca.SX.sym("w", n)
@@ -578,6 +839,14 @@ class TrialMap:
         vals = [0.1 * rng.standard_normal(both.size1_in(i)) for i in range(both.n_in())]
         vals[3] = 1.0 + rng.random(both.size1_in(3))  # gains > 0
         ref = [np.asarray(o, dtype=float).ravel() for o in both(*vals)]
+        x_plain = ca.Function("x_next_plain", [xs, acc, held, st, par],
+                              [rollout.step(xs, acc, held, st, par)[0]])
+        x_ref = np.asarray(x_plain(vals[0], np.zeros(acc.numel()), *vals[1:4]),
+                           dtype=float).ravel()
+        if np.all(np.isfinite(x_ref)) and not np.allclose(ref[0], x_ref, rtol=1e-12,
+                                                         atol=1e-14):
+            raise NotImplementedError("the step with the addition theorems differs from "
+                                      "the rollout's step at a test point.")
         x_, h_, s_, p_, l_, w_, dx_, du_ = vals
         x_next_t, tape_t = step(x_, h_, s_, p_)
         got = [x_next_t, *vjp(l_, tape_t, x_, h_, s_, p_, w_),
@@ -721,22 +990,10 @@ class TrialMap:
         the tape and the reverse sweep that reads it, and the tape for
         :meth:`jvp_from_tape` at the same point (:meth:`enable_tape`)."""
         funs = self._tape_sweeps()
-        N, n, m3 = self.n_steps, self.n_joints, self._stage_width
         args = self._args(point, u_l)
-        wv = self._vec("w", w)  # (n, N + 1)
         x, tape = self._call(funs[0], args)  # (N + 1, nx), (N, n_tape): one step per row
-        u_t, d_t, stages = args[1], args[2], args[3]  # (n, N + 1), (n, N + 1), (N, 3 m)
-        held = np.concatenate([u_t, d_t])  # (2 n, N + 1)
-        rev = slice(N - 1, None, -1)
-        g_rev = self._call(funs[1], [
-            np.ascontiguousarray(tape[::-1]), np.ascontiguousarray(x[rev]),
-            np.ascontiguousarray(held.T[rev]), np.ascontiguousarray(stages[::-1]), args[4],
-            np.ascontiguousarray(x[N]), np.ascontiguousarray(held[:, N]),
-            np.tile(stages[N - 1, 2 * m3 // 3 :], 3), np.ascontiguousarray(wv[:, N]),
-            np.ascontiguousarray(wv.T[rev])])[0]
-        g = np.zeros((N + 1, n))
-        g[:N] = g_rev[::-1]  # u_l(t_N) acts on nothing
-        return g, TrialTape(states=x, values=tape)
+        g = self._call(funs[1], [tape, x, *args[1:], self._vec("w", w)])[0]
+        return g.T, TrialTape(states=x, values=tape)
 
     def jvp_from_tape(self, point: TrialPoint, u_l: Any, tape: TrialTape, du: Any
                       ) -> np.ndarray:
@@ -757,10 +1014,16 @@ class TrialMap:
                                     stages, params, self._vec("du", du)])[0].T
 
     def _tape_sweeps(self) -> tuple[ca.Function, ca.Function, ca.Function]:
-        if not self.enable_tape() or self._tape_funs is None:
+        if not self.enable_tape():
             raise InputError("this trial map's step is not made of scalar operations alone, "
                              "so it has no tape; expected vjp_and_states and jvp_at_states "
                              "for it (TrialMap.enable_tape returned False).")
+        if self._tape_funs is None:  # compiled at the first call, not when a law is made
+            funs = [self.tape_function, self.vjp_tape_function, self.jvp_tape_function]
+            if self.backend == "compiled":
+                funs = [compile_and_load(f, SWEEP_CFLAGS, purpose="compile the trial map",
+                                         alternative="use backend='vm'")[0] for f in funs]
+            self._tape_funs = (funs[0], funs[1], funs[2])
         return self._tape_funs
 
     def linearise(self, point: TrialPoint, u_l: Any) -> LTVLinearisation:
