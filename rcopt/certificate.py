@@ -31,7 +31,6 @@ certificate.json carries the robot, plant and set parameters it was computed for
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import math
 import time
@@ -48,7 +47,7 @@ from rcopt._output import atomic_output_dir, check_output_dir
 from rcopt.errors import InputError, ProblemFileError
 from rcopt.ilc_convergence import IlcAnalysis, IlcAnalysisSettings, ilc_convergence
 from rcopt.plant_ilc import PlantIlcAnalysis
-from rcopt.plant_lmi import PlantDecayCertificate, PlantGainCertificate
+from rcopt.plant_lmi import PlantDecayCertificate, PlantGainCertificate, PlantGainProgram
 from rcopt.plant_margins import RobustnessMargins
 from rcopt.stability import (
     ErrorSystem,
@@ -60,6 +59,7 @@ from rcopt.stability import (
 )
 
 if TYPE_CHECKING:  # pragma: no cover
+    from rcopt._verify_figure import FigureWorker
     from rcopt.box_certificate import BoxCertificate, JointBox
     from rcopt.problem import ProblemSpec
     from rcopt.set_gain_lmi import SetGainCertificate
@@ -824,7 +824,14 @@ def _plant_gain(
     spec: ProblemSpec, setup: TrialSetup | None
 ) -> tuple[PlantGainCertificate | None, str, float]:
     """The plant's gain LMI with bounded inputs (None and the reason when not covered)."""
-    from rcopt.plant_lmi import certify_plant_gain, plant_gain_system, plant_input_bounds
+    return _solve_plant_gain(_plant_gain_program(spec, setup))
+
+
+def _plant_gain_program(
+    spec: ProblemSpec, setup: TrialSetup | None
+) -> tuple[PlantGainProgram | None, str, float]:
+    """:func:`_plant_gain` up to its SDP, built and not solved (the Python part)."""
+    from rcopt.plant_lmi import plant_gain_program, plant_gain_system, plant_input_bounds
 
     t = time.perf_counter()
     try:
@@ -834,7 +841,21 @@ def _plant_gain(
     X, _ = _reference_samples(spec, setup)
     inputs = plant_input_bounds(spec, np.max(np.abs(X[1]), axis=1),
                                 np.max(np.abs(X[2]), axis=1))
-    return certify_plant_gain(gsys, inputs), "", time.perf_counter() - t
+    return plant_gain_program(gsys, inputs), "", time.perf_counter() - t
+
+
+def _solve_plant_gain(
+    built: tuple[PlantGainProgram | None, str, float]
+) -> tuple[PlantGainCertificate | None, str, float]:
+    """:func:`_plant_gain` from :func:`_plant_gain_program`'s result: the solve (Clarabel)."""
+    from rcopt.plant_lmi import certify_plant_gain
+
+    program, why, t_build = built
+    if program is None:
+        return None, why, t_build
+    t = time.perf_counter()
+    cert = certify_plant_gain(program.system, program.inputs, program=program)
+    return cert, "", t_build + time.perf_counter() - t
 
 
 def _set_gain(spec: ProblemSpec, setup: TrialSetup | None
@@ -888,7 +909,7 @@ def certify_problem(
     robustness: bool = False,
     robustness_lifted: bool = True,
     setup: TrialSetup | None = None,
-    figure: bool = False,
+    figure: bool | FigureWorker = False,
 ) -> StabilityReport:
     """Certify a problem file's design for a scope: error-system LMIs and ILC convergence.
 
@@ -947,10 +968,13 @@ def certify_problem(
         :func:`rcopt.trial.trial_setup`: with ``[design].free_duration`` the designed
         reference's duration, as the simulated trials and the C package); default the file's
         trial duration.
-    figure : bool
+    figure : bool or rcopt._verify_figure.FigureWorker
         Also draw the verification folder's figure (:func:`plot_ilc_condition`) while the
         LMIs are solved (:attr:`StabilityReport.figure`), for a caller that writes the folder
-        (``rcopt verify --out``).
+        (``rcopt verify --out``): True in this process, or in the process of
+        :func:`rcopt._verify_figure.start_figure_worker` (started by the caller before it
+        imports this module; closed here), which draws it with the same function (the same
+        bytes; drawn here if the process fails).
 
     Returns
     -------
@@ -1002,15 +1026,20 @@ def certify_problem(
             f"certify_problem got the setup of {setup.spec.source} for {spec.source}; expected "
             "the setup of the same problem."
         )
-    lmi = lmi_settings_of(spec) if lmi_settings is None else lmi_settings
-    t = time.perf_counter()
-    system = _nominal_system(spec, lmi)
-    t_sys = time.perf_counter() - t
-    _import_for_threads()
-    with _Beside() as beside:
-        return _certify_beside(spec, scope, lmi, system, t_sys, beside, ilc_settings=ilc_settings,
-                               robustness=robustness, robustness_lifted=robustness_lifted,
-                               setup=setup, figure=figure)
+    try:
+        lmi = lmi_settings_of(spec) if lmi_settings is None else lmi_settings
+        t = time.perf_counter()
+        system = _nominal_system(spec, lmi)
+        t_sys = time.perf_counter() - t
+        _import_for_threads()
+        with _Beside() as beside:
+            return _certify_beside(spec, scope, lmi, system, t_sys, beside,
+                                   ilc_settings=ilc_settings, robustness=robustness,
+                                   robustness_lifted=robustness_lifted, setup=setup,
+                                   figure=figure)
+    finally:
+        if not isinstance(figure, bool):
+            figure.close()
 
 
 def _import_for_threads() -> None:
@@ -1089,14 +1118,16 @@ def prepare_certificate(spec: ProblemSpec, *, scope: str = "plant") -> float:
 def _certify_beside(
     spec: ProblemSpec, scope: str, lmi: LmiSettings, system: ErrorSystem, t_sys: float,
     beside: _Beside, *, ilc_settings: IlcAnalysisSettings | None, robustness: bool,
-    robustness_lifted: bool, setup: TrialSetup | None, figure: bool,
+    robustness_lifted: bool, setup: TrialSetup | None, figure: bool | FigureWorker,
 ) -> StabilityReport:
     """:func:`certify_problem` once the error system is built: the LMIs in ``beside``'s
     threads (started first, the longest solve, the plant's gain LMI, among them), the
     learning analyses and the figure in this one."""
     plant = scope != "nominal"
     if plant:  # the plant's gain LMI first: the longest solve
-        pgain_f = beside.start(_plant_gain, spec, setup)
+        # its program is built here, before the other threads start and need the GIL, so
+        # that its solve (which releases the GIL) starts at once
+        pgain_f = beside.start(_solve_plant_gain, _plant_gain_program(spec, setup))
     nominal = _start_nominal(system, lmi, beside)
     if plant:
         pdec_f = beside.start(_plant_decay, spec)
@@ -1113,13 +1144,20 @@ def _certify_beside(
         form=il.form,
         settings=ilc_settings,
     )
+    if not isinstance(figure, bool):  # the figure's process draws while the LMIs are solved
+        figure.submit(ilc.omega_rad_s, ilc.condition, Delta_s=ilc.Delta_s,
+                      q_filter_cutoff_hz=ilc.q_filter_cutoff_hz, analysed=ilc.analysed)
     t = time.perf_counter()
     sat = _saturation(spec, setup)
     t_sat = time.perf_counter() - t
     pil = None
     if plant:
         pil = _plant_learning(spec, scope, setup)
-    drawn = (ilc, plot_ilc_condition(ilc)) if figure else None
+    drawn = None
+    if not isinstance(figure, bool):
+        drawn = (ilc, figure.result() or plot_ilc_condition(ilc))
+    elif figure:
+        drawn = (ilc, plot_ilc_condition(ilc))
     report = nominal(ilc, task=spec.task.name, scope=SCOPE_NAMES[scope],
                      caveats=_caveats(spec, sat))
     report = dataclasses.replace(report, figure=drawn)
@@ -1163,7 +1201,7 @@ def _certify_beside(
         except InputError as err:
             why_dec, pdec = str(err), None
         report.timings_s["set_decay_lmi"] = time.perf_counter() - t
-    (pgain, why_gain, _), t_gain = pgain_f()
+    (pgain, why_gain, t_gain), _ = pgain_f()  # its time with the build here
     report.timings_s["plant_gain_lmi"] = t_gain
     sgain, why_sgain = None, ""
     if scope == "set":
@@ -1707,37 +1745,10 @@ def plot_ilc_condition(ilc: IlcAnalysis) -> bytes:
     bytes
         The PNG file (700 x 400 pixels).
     """
-    # The Agg canvas directly, without pyplot: no global state, no GUI backend, faster import.
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from rcopt._verify_figure import draw_ilc_condition
 
-    fig = Figure(figsize=(7.0, 4.0))
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.13, top=0.91)
-    if ilc.analysed and ilc.omega_rad_s.size:
-        w = ilc.omega_rad_s
-        keep = w > 0
-        for j, row in enumerate(ilc.condition):
-            ax.semilogx(
-                w[keep], row[keep], label=f"joint {j + 1}", lw=1.5, ls="-" if j == 0 else "--"
-            )
-        ax.axhline(1.0, color="k", lw=1.0, label="bound 1")
-        ax.set_xlabel(r"frequency $\omega$, rad/s")
-        ax.set_ylabel(r"$|Q|\,|1 - e^{j\omega\Delta} H(e^{j\omega h})|$")
-        q = (
-            "no Q-filter"
-            if ilc.q_filter_cutoff_hz is None
-            else f"Q at {ilc.q_filter_cutoff_hz:g} Hz"
-        )
-        ax.set_title(f"ILC convergence condition (Delta = {ilc.Delta_s * 1e3:g} ms, {q})")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-    else:
-        ax.text(0.5, 0.5, "ILC not analysed", ha="center", va="center", transform=ax.transAxes)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    return buf.getvalue()
+    return draw_ilc_condition(ilc.omega_rad_s, ilc.condition, Delta_s=ilc.Delta_s,
+                              q_filter_cutoff_hz=ilc.q_filter_cutoff_hz, analysed=ilc.analysed)
 
 
 # ============================================================================================

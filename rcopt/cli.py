@@ -292,13 +292,18 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     if args.out is not None:
         _check_out(args.out, force=args.force)
     _preflight(spec, "verify")
+    figure = None
+    if args.out is not None and not spec.robot.is_urdf:  # matplotlib's import beside ours
+        from rcopt._verify_figure import start_figure_worker
+
+        figure = start_figure_worker()
     from rcopt.certificate import certify_problem, certify_urdf, write_verification
 
     if spec.robot.is_urdf:  # over the URDF's joint box (docs/stability.md §7)
         report = certify_urdf(spec, scope=args.scope)
     else:
         report = certify_problem(spec, scope=args.scope, robustness=args.robustness,
-                                 figure=args.out is not None)
+                                 figure=figure or args.out is not None)
         if spec.ilc.law != "pd":  # the law that runs decides (certificate.json's "law")
             from rcopt.law_comparison import certify_law
 

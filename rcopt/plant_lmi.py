@@ -800,25 +800,40 @@ def _gain_check(system: PlantGainSystem, Bs: np.ndarray, P: np.ndarray, mu: floa
     return float(np.max(np.linalg.eigvalsh(L)[:, -1]))
 
 
-def certify_plant_gain(
-    system: PlantGainSystem,
-    inputs: PlantInputBounds,
-    *,
-    alpha_fractions: tuple[float, ...] = (0.4,),
-    margin: float = 1e-7,
-    max_fixed_point_iterations: int = 200,
-) -> PlantGainCertificate:
-    """Certify a decay rate and a peak bound of the tracking error for the plant of the file.
+@dataclass(frozen=True, kw_only=True)
+class PlantGainProgram:
+    """The SDP of :func:`certify_plant_gain`, built (numpy arrays) and not yet solved.
 
-    For each ``alpha = f * (-abscissa)`` of ``alpha_fractions`` solve (Clarabel) ``min mu``
-    subject to ``P >= C^T C`` (C picks e), ``P <= t I`` and, at every grid point,
-    ``[[A_k^T P + P A_k + 2 alpha P, P B_k], [B_k^T P, -mu I]] + (2 r_A + r_B) t I <= -margin
-    I``, which with the proven between-grid radii holds for every theta2, also time-varying.
-    Each P is re-checked in numpy; the alpha with the smallest error bound is kept. The input
-    bound's dependence on the rate error is closed by a fixed-point iteration (see
-    :class:`PlantGainCertificate`).
+    :func:`plant_gain_program` builds it; ``certify_plant_gain(..., program=...)`` solves it.
+    Building is Python and numpy work (it holds the GIL), solving is Clarabel's (it releases
+    it), so a caller that runs the certificate in a thread can build it first, in its own
+    thread, and the solve then starts at once (:func:`rcopt.certificate.certify_problem`).
+    The program is the same either way, bit for bit.
     """
-    from rcopt.stability import LmiSettings, _Lmis
+
+    system: PlantGainSystem = field(repr=False)
+    inputs: PlantInputBounds = field(repr=False)
+    margin: float
+    W0: np.ndarray = field(repr=False)
+    """The input bound at zero rate error, N m (scales B)."""
+    Bs: np.ndarray = field(repr=False)
+    cB: float
+    scaled: PlantGainSystem = field(repr=False)
+    """``system`` with the radius of the scaled B."""
+    abscissa: float
+    basis: np.ndarray | None = field(repr=False)
+    prog: Any = field(repr=False)
+    """The :class:`rcopt.stability._Lmis` program (None if the abscissa is >= 0)."""
+    objective: np.ndarray | None = field(repr=False)
+    build_s: float
+    """Wall time of building it, s."""
+
+
+def plant_gain_program(
+    system: PlantGainSystem, inputs: PlantInputBounds, *, margin: float = 1e-7
+) -> PlantGainProgram:
+    """Build the SDP of :func:`certify_plant_gain` (see there) without solving it."""
+    from rcopt.stability import _Lmis
 
     t0 = time.perf_counter()
     nx, n = system.A.shape[1], system.B.shape[2]
@@ -829,21 +844,15 @@ def certify_plant_gain(
     rB = system.radius_B * float(np.max(W0)) / cB
     sysr = dataclasses.replace(system, radius_B=rB)
     abscissa = float(np.max(np.linalg.eigvals(system.A).real))
-    empty = dict(P=None, scaling=None, input_scale=W0, input_bound=None, rate_error_bound=None,
-                 error_bound=None, inputs=inputs, not_covered=inputs.not_covered)
     if abscissa >= 0:
-        return PlantGainCertificate(
-            scope="plant of the file", certified=False, alpha=0.0, mu=math.inf,
-            worst_check=math.inf, status="not solved", n_solves=0,
-            elapsed_s=time.perf_counter() - t0,
-            reason=f"the frozen error system has spectral abscissa {abscissa:.4g} 1/s >= 0",
-            **empty)
+        return PlantGainProgram(system=system, inputs=inputs, margin=margin, W0=W0, Bs=Bs,
+                                cB=cB, scaled=sysr, abscissa=abscissa, basis=None, prog=None,
+                                objective=None, build_s=time.perf_counter() - t0)
     basis = _symmetric_basis(nx)
     nb = basis.shape[0]
     nz = nb + 2  # p, t, mu
     sz = nx + n
     eye = np.eye(sz)
-    tv = system.scaling
     Ce = np.zeros((n, nx))
     Ce[np.arange(n), np.arange(n)] = 1.0  # e' (the bound of e = t_e e' follows from P^-1)
     prog = _Lmis(nz)
@@ -867,9 +876,66 @@ def certify_plant_gain(
         par = np.zeros((nz, sz, sz))
         par[:nb, :nx, :nx] = 2.0 * basis
         prog.psd(-co, -margin * eye, param_coeff=-par)
+    prog.stack()  # the solve then starts at once
     objective = np.zeros(nz)
     objective[nb + 1] = 1.0
     objective[nb] = PLANT_GAIN_T_WEIGHT  # a little weight on ||P||: a bounded, well-posed P
+    return PlantGainProgram(system=system, inputs=inputs, margin=margin, W0=W0, Bs=Bs, cB=cB,
+                            scaled=sysr, abscissa=abscissa, basis=basis, prog=prog,
+                            objective=objective, build_s=time.perf_counter() - t0)
+
+
+def certify_plant_gain(
+    system: PlantGainSystem,
+    inputs: PlantInputBounds,
+    *,
+    alpha_fractions: tuple[float, ...] = (0.4,),
+    margin: float = 1e-7,
+    max_fixed_point_iterations: int = 200,
+    program: PlantGainProgram | None = None,
+) -> PlantGainCertificate:
+    """Certify a decay rate and a peak bound of the tracking error for the plant of the file.
+
+    For each ``alpha = f * (-abscissa)`` of ``alpha_fractions`` solve (Clarabel) ``min mu``
+    subject to ``P >= C^T C`` (C picks e), ``P <= t I`` and, at every grid point,
+    ``[[A_k^T P + P A_k + 2 alpha P, P B_k], [B_k^T P, -mu I]] + (2 r_A + r_B) t I <= -margin
+    I``, which with the proven between-grid radii holds for every theta2, also time-varying.
+    Each P is re-checked in numpy; the alpha with the smallest error bound is kept. The input
+    bound's dependence on the rate error is closed by a fixed-point iteration (see
+    :class:`PlantGainCertificate`).
+
+    ``program``: the program of :func:`plant_gain_program` for the same ``system``,
+    ``inputs`` and ``margin``, built before (it is solved here; ``elapsed_s`` includes its
+    build time).
+    """
+    from rcopt.stability import LmiSettings
+
+    t0 = time.perf_counter()
+    if program is None:
+        program = plant_gain_program(system, inputs, margin=margin)
+    elif (program.system is not system or program.inputs is not inputs
+          or program.margin != margin):
+        raise InputError("certify_plant_gain: the program was built for another system, "
+                         "inputs or margin; expected plant_gain_program(system, inputs, "
+                         "margin=margin) of these.")
+    else:  # built before: its time counts too
+        t0 -= program.build_s
+    nx, n = system.A.shape[1], system.B.shape[2]
+    W0, Bs, cB, sysr, abscissa = (program.W0, program.Bs, program.cB, program.scaled,
+                                  program.abscissa)
+    empty = dict(P=None, scaling=None, input_scale=W0, input_bound=None, rate_error_bound=None,
+                 error_bound=None, inputs=inputs, not_covered=inputs.not_covered)
+    if abscissa >= 0:
+        return PlantGainCertificate(
+            scope="plant of the file", certified=False, alpha=0.0, mu=math.inf,
+            worst_check=math.inf, status="not solved", n_solves=0,
+            elapsed_s=time.perf_counter() - t0,
+            reason=f"the frozen error system has spectral abscissa {abscissa:.4g} 1/s >= 0",
+            **empty)
+    basis, prog, objective = program.basis, program.prog, program.objective
+    assert basis is not None and objective is not None
+    nb = basis.shape[0]
+    tv = system.scaling
     options = LmiSettings().solver_options
     best: dict | None = None
     n_solves = 0

@@ -824,6 +824,16 @@ class _Lmis:
         self._sizes.append(m)
         self._stacked = None
 
+    def stack(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The blocks stacked: ``A``, ``D`` (the coefficients of ``t``) and ``b``.
+
+        Stacked once (on the first call; :meth:`solve` calls it) and kept until a block is
+        added.
+        """
+        if self._stacked is None:
+            self._stacked = (np.vstack(self._A), np.vstack(self._D), np.concatenate(self._b))
+        return self._stacked
+
     def solve(
         self, c: np.ndarray, solver_options: dict[str, Any], t: float = 0.0
     ) -> tuple[str, np.ndarray | None]:
@@ -835,9 +845,7 @@ class _Lmis:
         answers taken from there. Every caller re-checks the returned ``z`` in numpy either
         way, so the cache only skips the search, never the proof.
         """
-        if self._stacked is None:  # stacked once, on the first solve
-            self._stacked = (np.vstack(self._A), np.vstack(self._D), np.concatenate(self._b))
-        A0, D, b = self._stacked
+        A0, D, b = self.stack()
         A = A0 + t * D if t else A0
         status, x, cached = _cached_solve(self.n_z, np.asarray(c, float), A, b,
                                           tuple(self._sizes), dict(solver_options))

@@ -25,7 +25,7 @@ LAYER_MODULES = {
         "problem", "arms", "ik", "scenario", "path", "trajectory", "observer", "controller",
         "ilc_convergence", "learning", "trial", "simulation", "sampled_loop", "plant_ilc",
         "plant_ilc_bound", "plant_margins", "stability", "plant_lmi", "set_lmi", "set_gain_lmi",
-        "box_certificate", "certificate", "codegen",
+        "box_certificate", "_verify_figure", "certificate", "codegen",
     ],
     "composition": [
         "preflight", "law_comparison", "pipeline", "report_figures", "report", "sweep",

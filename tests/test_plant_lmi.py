@@ -202,3 +202,36 @@ def test_simulated_first_trial_stays_within_the_proven_error_bound(tmp_path, rep
     peak = np.asarray(simulate(spec, iterations=1, progress=False).peak_error_rad)[0]
     assert np.all(peak < g.error_bound)
     assert np.all(peak > 1e-4)  # the simulated trial has an error to bound
+
+
+def test_gain_program_built_before_gives_the_same_certificate_bit_for_bit(monkeypatch):
+    """certify_problem builds the plant gain SDP in its own thread and solves it in another
+    (plant_gain_program, then certify_plant_gain(program=...)): the same program, so the same
+    certificate, bit for bit, as building and solving in one call; a program of other inputs
+    is refused."""
+    from rcopt.certificate import _reference_samples
+    from rcopt.errors import InputError
+    from rcopt.plant_lmi import (
+        certify_plant_gain,
+        plant_gain_program,
+        plant_gain_system,
+        plant_input_bounds,
+    )
+
+    monkeypatch.setenv("RCOPT_SDP_CACHE", "0")  # both solved by Clarabel
+    spec = load_problem(PAINTING)
+    g = plant_gain_system(spec, grid_step_deg=1.5)  # certified from 1.5 degrees on
+    X, _ = _reference_samples(spec)
+    inputs = plant_input_bounds(spec, np.max(np.abs(X[1]), axis=1), np.max(np.abs(X[2]), axis=1))
+    one = certify_plant_gain(g, inputs)
+    program = plant_gain_program(g, inputs)
+    two = certify_plant_gain(g, inputs, program=program)
+    assert one.certified and two.certified
+    for name in ("alpha", "mu", "P", "error_bound", "rate_error_bound", "input_bound",
+                 "worst_check"):
+        np.testing.assert_array_equal(getattr(two, name), getattr(one, name), err_msg=name)
+    assert two.elapsed_s >= program.build_s
+    other = plant_input_bounds(spec, 2 * np.max(np.abs(X[1]), axis=1),
+                               np.max(np.abs(X[2]), axis=1))
+    with pytest.raises(InputError, match="another system, inputs or margin"):
+        certify_plant_gain(g, other, program=program)
