@@ -965,10 +965,11 @@ def _norm_coeffs(basis: np.ndarray, G: np.ndarray) -> np.ndarray:
     """Coefficients of ``[[s I, G^T P], [P G, s I]]`` in z = [p, s] (without the s column)."""
     nx, n = G.shape
     out = np.zeros((basis.shape[0], n + nx, n + nx))
-    for i, E in enumerate(basis):
-        PG = E @ G
-        out[i, n:, :n] = PG
-        out[i, :n, n:] = PG.T
+    # each E_i has at most one 1 per row and column: every entry is one product, exact in
+    # any order, so the batched product is the one-at-a-time one bit for bit
+    PG = basis @ G
+    out[:, n:, :n] = PG
+    out[:, :n, n:] = np.transpose(PG, (0, 2, 1))
     return out
 
 
@@ -1213,10 +1214,12 @@ def certify_gain(
         s_c = np.zeros((m, m))
         s_c[:nx, :nx] = fac * eye
         lin = np.zeros((nb + 2, m, m))
-        for i, E in enumerate(basis):
-            lin[i, :nx, :nx] = A.T @ E + E @ A
-            lin[i, :nx, nx:] = E @ Bw
-            lin[i, nx:, :nx] = Bw.T @ E
+        # A^T E_i + E_i A, E_i B_w for all i at once (one product per entry: bit for bit the
+        # one-at-a-time products, see _norm_coeffs)
+        lin[:nb, :nx, :nx] = np.einsum("ji,bjk->bik", A, basis) + basis @ A
+        EB = basis @ Bw
+        lin[:nb, :nx, nx:] = EB
+        lin[:nb, nx:, :nx] = np.transpose(EB, (0, 2, 1))
         lin[nb], lin[nb + 1] = s_c, mu_c
         prog.psd(-lin, -const)  # -(const + sum_j z_j lin_j) >= 0
     objective = np.zeros(nb + 2)

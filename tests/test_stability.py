@@ -408,3 +408,51 @@ def test_decay_bisection_solves_alpha_zero_only_when_its_first_step_fails(
     assert cert.certified and cert.alpha == lo and tuple(cert.stats["alpha_bracket"]) == (lo, hi)
     assert hi - lo <= st.LmiSettings().decay_rel_tol * lo
     assert cert.stats["n_solves"] == len(bisection) + zero_solved
+
+
+@pytest.mark.parametrize("structure", ["block", "full"])
+def test_gain_program_is_the_one_at_a_time_products_bit_for_bit(structure, monkeypatch):
+    """certify_gain builds its grid blocks as batched products; the program handed to Clarabel
+    is byte for byte the one of the former one-at-a-time products (so the same P and gamma as
+    before, and the same SDP cache key), written out here independently."""
+    seen = []
+
+    def record(n_z, c, A, b, sizes, options):
+        seen.append((A.copy(), b.copy(), sizes))
+        return "solver_error: recorded", None
+
+    monkeypatch.setattr(st, "_clarabel_solve", record)
+    monkeypatch.setenv("RCOPT_SDP_CACHE", "0")
+    sys_ = _system()
+    st.certify_gain(sys_, structure=structure)
+    (A_got, b_got, sizes), = seen
+    nx, n = sys_.n_states, sys_.n_joints
+    basis = st._p_basis(nx, n, structure)
+    nb, m = basis.shape[0], nx + n
+    margin = st.LmiSettings().gain_margin
+    Bw, G = sys_.B_w, sys_.G
+    blocks = []
+    P_c = np.concatenate([basis, np.zeros((2, nx, nx))])
+    blocks.append((P_c, -margin * np.eye(nx)))
+    norm = np.zeros((nb + 2, n + nx, n + nx))
+    for i, E in enumerate(basis):
+        norm[i, n:, :n] = E @ G
+        norm[i, :n, n:] = (E @ G).T
+    norm[nb] = np.eye(n + nx)
+    blocks.append((norm, np.zeros((n + nx, n + nx))))
+    const = np.zeros((m, m))
+    const[:nx, :nx] = (1.0 + margin) * np.eye(nx)
+    const[nx:, nx:] = margin * np.eye(n)
+    for A, fac in zip(sys_.A_grid(), sys_.between_grid_factor, strict=True):
+        lin = np.zeros((nb + 2, m, m))
+        for i, E in enumerate(basis):
+            lin[i, :nx, :nx] = A.T @ E + E @ A
+            lin[i, :nx, nx:] = E @ Bw
+            lin[i, nx:, :nx] = Bw.T @ E
+        lin[nb, :nx, :nx] = fac * np.eye(nx)
+        lin[nb + 1, nx:, nx:] = -np.eye(n)
+        blocks.append((-lin, -const))
+    A_want = np.vstack([-st._svec(co).T for co, _ in blocks])
+    b_want = np.concatenate([st._svec(c0) for _, c0 in blocks])
+    assert sizes == tuple(c0.shape[0] for _, c0 in blocks)
+    assert A_got.tobytes() == A_want.tobytes() and b_got.tobytes() == b_want.tobytes()
