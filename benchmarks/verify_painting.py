@@ -22,12 +22,23 @@ mu, P and the error bounds), for the cold and for the last warm run.
 ``--no-sdp-cache`` runs every child with ``RCOPT_SDP_CACHE=0``: every run solves every SDP
 (as after an edit of the gains, the plant or the reference), the goal of issue 14 item 4.
 
+The figure: ``rcopt verify --out`` of the new tree draws it in a process of its own
+(:mod:`rcopt._verify_figure`), which the child waits for, so its CPU time is in the child's
+(``RUSAGE_CHILDREN`` counts every descendant waited for). ``--figure-in-process`` runs the new
+tree's children with ``RCOPT_FIGURE_PROCESS=0`` (the figure drawn in the verify process, as
+the old tree does).
+
+``--bytecode``: with ``PYTHONDONTWRITEBYTECODE`` set (as in some shells and CI), every child
+compiles rcopt's modules from source on every run (0.1-0.2 s of CPU); with this flag each tree's
+children keep their bytecode in a folder of their own (``PYTHONPYCACHEPREFIX``, the first run
+writes it), as an installed package runs. Default: the environment as it is.
+
 ``--scale`` also times :func:`rcopt.ilc_convergence.ilc_convergence` alone for growing N.
 
 Usage::
 
     python benchmarks/verify_painting.py --repeat 5 [--old /tmp/rcopt_old] [--no-sdp-cache]
-        [--scale] [--limit 10]
+        [--figure-in-process] [--bytecode] [--scale] [--limit 10]
 
 (``--repeat`` counts the warm runs, after the cold one.)
 
@@ -60,6 +71,12 @@ def _child_cpu() -> float:
 #: Extra environment of every child (``--no-sdp-cache`` sets ``RCOPT_SDP_CACHE=0``).
 CHILD_ENV: dict[str, str] = {}
 
+#: Extra environment of the new tree's children (``--figure-in-process``).
+NEW_ENV: dict[str, str] = {}
+
+#: ``--bytecode``: tree -> its children's bytecode folder (``PYTHONPYCACHEPREFIX``).
+PYCACHE: dict[Path, Path] = {}
+
 
 def timed(cmd: list[str], tree: Path,
           cache: Path | None = None) -> tuple[float, float, subprocess.CompletedProcess]:
@@ -69,6 +86,11 @@ def timed(cmd: list[str], tree: Path,
     directory first on ``sys.path``, ahead of ``PYTHONPATH``.
     """
     env = dict(os.environ, PYTHONPATH=str(tree), **CHILD_ENV)
+    if tree == HERE:
+        env.update(NEW_ENV)
+    if tree in PYCACHE:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(PYCACHE[tree])
     if cache is not None:
         env["RCOPT_CACHE_DIR"] = str(cache)
     with tempfile.TemporaryDirectory() as cwd:
@@ -188,9 +210,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scale", action="store_true", help="also time the ILC analysis vs N")
     parser.add_argument("--no-sdp-cache", action="store_true",
                         help="RCOPT_SDP_CACHE=0 in every child: every run solves every SDP")
+    parser.add_argument("--figure-in-process", action="store_true",
+                        help="RCOPT_FIGURE_PROCESS=0 in the new tree's children")
+    parser.add_argument("--bytecode", action="store_true",
+                        help="each tree's children keep their bytecode (PYTHONPYCACHEPREFIX)")
     args = parser.parse_args(argv)
     if args.no_sdp_cache:
         CHILD_ENV["RCOPT_SDP_CACHE"] = "0"
+    if args.figure_in_process:
+        NEW_ENV["RCOPT_FIGURE_PROCESS"] = "0"
 
     trees = {"new": HERE}
     if args.old is not None:
@@ -201,6 +229,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     cold_certs: dict[str, dict] = {}
     loads = [os.getloadavg()[0]]
     with tempfile.TemporaryDirectory() as caches:
+        if args.bytecode:
+            PYCACHE.update({tree: Path(caches) / f"pycache-{name}"
+                            for name, tree in trees.items()})
         for k in range(args.repeat + 1):
             for name, tree in trees.items():
                 wall, cpu, code, cert = run_once(args.task, tree, Path(caches) / name)
@@ -213,9 +244,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 runs[name]["codes"].append(code)
                 certs[name] = cert
                 loads.append(os.getloadavg()[0])
+        PYCACHE.clear()  # the folders go with ``caches``; the import times below compile
     result: dict = {"command": f"rcopt verify --task {args.task} --out DIR",
                     "warm_runs": args.repeat,
-                    "sdp_cache": "off" if args.no_sdp_cache else "on"}
+                    "sdp_cache": "off" if args.no_sdp_cache else "on",
+                    "figure": "in process" if args.figure_in_process else "as the tree does",
+                    "bytecode": "kept per tree" if args.bytecode else "as the environment"}
     for name in trees:
         cert = certs[name]
         result[name] = {
