@@ -862,20 +862,25 @@ def plant_gain_program(
     tc = np.zeros((nz, nx, nx))
     tc[nb] = np.eye(nx)
     prog.psd(tc - Pc, np.zeros((nx, nx)))
-    for Ak, Bk, ra, rb in zip(sysr.A, Bs, sysr.radius_A, sysr.radius_B, strict=True):
-        co = np.zeros((nz, sz, sz))
-        co[:nb, :nx, :nx] = np.einsum("ji,bjk->bik", Ak, basis) + basis @ Ak
-        EB = basis @ Bk
-        co[:nb, :nx, nx:] = EB
-        co[:nb, nx:, :nx] = np.transpose(EB, (0, 2, 1))
-        # [[0, P dB], [dB^T P, 0]] <= blkdiag(eps ||P dB|| I, ||P dB|| / eps I), eps = r_A / r_B
-        eps = ra / rb if rb > 0 and ra > 0 else 1.0
-        co[nb, :nx, :nx] = (2.0 * ra + eps * rb) * np.eye(nx)
-        co[nb, nx:, nx:] = (rb / eps) * np.eye(n)
-        co[nb + 1, nx:, nx:] = -np.eye(n)
-        par = np.zeros((nz, sz, sz))
-        par[:nb, :nx, :nx] = 2.0 * basis
-        prog.psd(-co, -margin * eye, param_coeff=-par)
+    # every grid point at once (each entry is one product with a 0/1 basis matrix, the same
+    # operations as one point at a time: the same program bit for bit)
+    K = sysr.A.shape[0]
+    ra, rb = sysr.radius_A, sysr.radius_B
+    co = np.zeros((K, nz, sz, sz))
+    co[:, :nb, :nx, :nx] = np.einsum("kji,bjl->kbil", sysr.A, basis) + basis[None] @ sysr.A[:, None]
+    EB = basis[None] @ Bs[:, None]
+    co[:, :nb, :nx, nx:] = EB
+    co[:, :nb, nx:, :nx] = np.swapaxes(EB, -1, -2)
+    # [[0, P dB], [dB^T P, 0]] <= blkdiag(eps ||P dB|| I, ||P dB|| / eps I), eps = r_A / r_B
+    both = (rb > 0) & (ra > 0)
+    eps = np.divide(ra, rb, out=np.ones_like(ra), where=both)
+    co[:, nb, :nx, :nx] = (2.0 * ra + eps * rb)[:, None, None] * np.eye(nx)
+    co[:, nb, nx:, nx:] = (rb / eps)[:, None, None] * np.eye(n)
+    co[:, nb + 1, nx:, nx:] = -np.eye(n)
+    par = np.zeros((nz, sz, sz))
+    par[:nb, :nx, :nx] = 2.0 * basis
+    prog.psd_blocks(-co, np.broadcast_to(-margin * eye, (K, sz, sz)),
+                    param_coeff=np.broadcast_to(-par, (K, nz, sz, sz)))
     prog.stack()  # the solve then starts at once
     objective = np.zeros(nz)
     objective[nb + 1] = 1.0

@@ -824,6 +824,22 @@ class _Lmis:
         self._sizes.append(m)
         self._stacked = None
 
+    def psd_blocks(
+        self, coeff: np.ndarray, const: np.ndarray, param_coeff: np.ndarray | None = None
+    ) -> None:
+        """:meth:`psd` for K blocks of one size at once: ``coeff`` (K, n_z, m, m), ``const``
+        (K, m, m), ``param_coeff`` (K, n_z, m, m); the same program as K calls of :meth:`psd`,
+        bit for bit (the same operations on each entry)."""
+        m = const.shape[-1]
+        self._A.extend(-np.swapaxes(_svec(coeff), 1, 2))  # K of (m(m+1)/2, n_z)
+        if param_coeff is None:
+            self._D.extend(np.zeros_like(self._A[-1]) for _ in range(const.shape[0]))
+        else:
+            self._D.extend(-np.swapaxes(_svec(param_coeff), 1, 2))
+        self._b.extend(_svec(const))
+        self._sizes.extend([m] * const.shape[0])
+        self._stacked = None
+
     def stack(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The blocks stacked: ``A``, ``D`` (the coefficients of ``t``) and ``b``.
 

@@ -456,3 +456,26 @@ def test_gain_program_is_the_one_at_a_time_products_bit_for_bit(structure, monke
     b_want = np.concatenate([st._svec(c0) for _, c0 in blocks])
     assert sizes == tuple(c0.shape[0] for _, c0 in blocks)
     assert A_got.tobytes() == A_want.tobytes() and b_got.tobytes() == b_want.tobytes()
+
+
+def test_psd_blocks_is_psd_one_block_at_a_time_bit_for_bit():
+    """_Lmis.psd_blocks (the plant gain LMI's grid, all points at once) stacks the program
+    that psd gives one block at a time, byte for byte, with and without the parameter part."""
+    rng = np.random.default_rng(7)
+    K, n_z, m = 5, 4, 3
+    coeff = rng.standard_normal((K, n_z, m, m))
+    coeff = coeff + np.swapaxes(coeff, -1, -2)
+    const = rng.standard_normal((K, m, m))
+    const = const + np.swapaxes(const, -1, -2)
+    par = rng.standard_normal((K, n_z, m, m))
+    par = par + np.swapaxes(par, -1, -2)
+    for p in (None, par):
+        one, many = st._Lmis(n_z), st._Lmis(n_z)
+        one.psd(-coeff[0, :, :2, :2], np.eye(2))  # a block of another size first
+        many.psd(-coeff[0, :, :2, :2], np.eye(2))
+        for k in range(K):
+            one.psd(coeff[k], const[k], param_coeff=None if p is None else p[k])
+        many.psd_blocks(coeff, const, param_coeff=p)
+        assert one._sizes == many._sizes
+        for a, b in zip(one.stack(), many.stack(), strict=True):
+            assert a.tobytes() == b.tobytes()
