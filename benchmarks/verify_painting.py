@@ -23,10 +23,11 @@ mu, P and the error bounds), for the cold and for the last warm run.
 (as after an edit of the gains, the plant or the reference), the goal of issue 14 item 4.
 
 The figure: ``rcopt verify --out`` of the new tree draws it in a process of its own
-(:mod:`rcopt._verify_figure`), which the child waits for, so its CPU time is in the child's
-(``RUSAGE_CHILDREN`` counts every descendant waited for). ``--figure-in-process`` runs the new
-tree's children with ``RCOPT_FIGURE_PROCESS=0`` (the figure drawn in the verify process, as
-the old tree does).
+(:mod:`rcopt._verify_figure`) when a core is free as it starts, else in process; the child
+waits for that process, so its CPU time is in the child's (``RUSAGE_CHILDREN`` counts every
+descendant waited for). ``--figure process`` / ``--figure in-process`` run the new tree's
+children with ``RCOPT_FIGURE_PROCESS=1`` / ``0`` (always / never the process; default
+``auto``, the tree's own choice).
 
 ``--bytecode``: with ``PYTHONDONTWRITEBYTECODE`` set (as in some shells and CI), every child
 compiles rcopt's modules from source on every run (0.1-0.2 s of CPU); with this flag each tree's
@@ -38,7 +39,7 @@ writes it), as an installed package runs. Default: the environment as it is.
 Usage::
 
     python benchmarks/verify_painting.py --repeat 5 [--old /tmp/rcopt_old] [--no-sdp-cache]
-        [--figure-in-process] [--bytecode] [--scale] [--limit 10]
+        [--figure {auto,process,in-process}] [--bytecode] [--scale] [--limit 10]
 
 (``--repeat`` counts the warm runs, after the cold one.)
 
@@ -71,7 +72,7 @@ def _child_cpu() -> float:
 #: Extra environment of every child (``--no-sdp-cache`` sets ``RCOPT_SDP_CACHE=0``).
 CHILD_ENV: dict[str, str] = {}
 
-#: Extra environment of the new tree's children (``--figure-in-process``).
+#: Extra environment of the new tree's children (``--figure``).
 NEW_ENV: dict[str, str] = {}
 
 #: ``--bytecode``: tree -> its children's bytecode folder (``PYTHONPYCACHEPREFIX``).
@@ -210,15 +211,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scale", action="store_true", help="also time the ILC analysis vs N")
     parser.add_argument("--no-sdp-cache", action="store_true",
                         help="RCOPT_SDP_CACHE=0 in every child: every run solves every SDP")
-    parser.add_argument("--figure-in-process", action="store_true",
-                        help="RCOPT_FIGURE_PROCESS=0 in the new tree's children")
+    parser.add_argument("--figure", choices=("auto", "process", "in-process"), default="auto",
+                        help="the new tree's figure: its own choice, always in a process of its "
+                        "own (RCOPT_FIGURE_PROCESS=1), or in the verify process (=0)")
     parser.add_argument("--bytecode", action="store_true",
                         help="each tree's children keep their bytecode (PYTHONPYCACHEPREFIX)")
     args = parser.parse_args(argv)
     if args.no_sdp_cache:
         CHILD_ENV["RCOPT_SDP_CACHE"] = "0"
-    if args.figure_in_process:
-        NEW_ENV["RCOPT_FIGURE_PROCESS"] = "0"
+    if args.figure != "auto":
+        NEW_ENV["RCOPT_FIGURE_PROCESS"] = "1" if args.figure == "process" else "0"
 
     trees = {"new": HERE}
     if args.old is not None:
@@ -248,7 +250,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     result: dict = {"command": f"rcopt verify --task {args.task} --out DIR",
                     "warm_runs": args.repeat,
                     "sdp_cache": "off" if args.no_sdp_cache else "on",
-                    "figure": "in process" if args.figure_in_process else "as the tree does",
+                    "figure": args.figure,
                     "bytecode": "kept per tree" if args.bytecode else "as the environment"}
     for name in trees:
         cert = certs[name]

@@ -11,8 +11,9 @@ figure's imports and drawing then run beside the certificate instead of inside i
 where they held the GIL that the LMIs' threads need between Clarabel solves
 (:func:`rcopt.certificate.certify_problem`, ``figure=``). The process gets the curves and
 returns the PNG of the same function, so the file is the same bytes as drawn in process
-(``tests/test_stability.py``). This module imports only the standard library at the top, so
-the CLI can start the process before it imports numpy.
+(``tests/test_verify_figure.py``). The process is started only when a core is free (on a busy
+machine it would add its interpreter and numpy's import to the run's CPU time and gain
+nothing). This module imports only the standard library at the top.
 """
 
 from __future__ import annotations
@@ -189,15 +190,44 @@ class FigureWorker:
             pass
 
 
+#: Environment variable: ``0`` never starts the figure's process, ``1`` always does; unset
+#: (or anything else), it is started when a core is free (:func:`_a_core_is_free`).
+FIGURE_PROCESS_ENV = "RCOPT_FIGURE_PROCESS"
+
+
+def _a_core_is_free() -> bool:
+    """Whether a core is free now, for the figure's process.
+
+    On Linux the number of runnable tasks of ``/proc/loadavg`` (this process counted) is below
+    the number of cores; elsewhere the 1-minute load average is below the cores less one (no
+    load average: free). One core: never.
+    """
+    n = os.cpu_count() or 1
+    if n < 2:
+        return False
+    try:
+        runnable = int(Path("/proc/loadavg").read_text().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        try:
+            return os.getloadavg()[0] < n - 1
+        except (OSError, AttributeError):
+            return True
+    return runnable < n
+
+
 def start_figure_worker() -> FigureWorker | None:
     """Start the process that imports matplotlib now and draws the figure it is sent.
 
     It runs the Python of this process with this package first on its path, ignores
     Ctrl-C (the command that started it says what happened, once), and exits when its input
-    closes without a request. Returns None when the process cannot be started (the figure is
-    then drawn in process). ``$RCOPT_FIGURE_PROCESS = 0`` also returns None.
+    closes without a request. Returns None (the figure is then drawn in process) when the
+    process cannot be started, or when no core is free (:func:`_a_core_is_free`): on a busy
+    machine the process would only add its interpreter and numpy's import (about 0.2 s of
+    CPU) to the run. ``$RCOPT_FIGURE_PROCESS`` (:data:`FIGURE_PROCESS_ENV`) = ``0`` never
+    starts it, ``1`` always does.
     """
-    if os.environ.get("RCOPT_FIGURE_PROCESS", "1").strip() == "0":
+    choice = os.environ.get(FIGURE_PROCESS_ENV, "").strip()
+    if choice == "0" or (choice != "1" and not _a_core_is_free()):
         return None
     root = str(Path(__file__).resolve().parents[1])
     code = (f"import sys; sys.path.insert(0, {root!r}); "

@@ -22,6 +22,12 @@ def _curves():
     return w, np.vstack([w / (10 + w), w / (12 + w)]) + 1e-3 * rng.random((2, w.size))
 
 
+@pytest.fixture(autouse=True)
+def _always_start(monkeypatch):
+    """The process is started whatever the machine's load (the tests check it, not when)."""
+    monkeypatch.setenv(vf.FIGURE_PROCESS_ENV, "1")
+
+
 @pytest.mark.parametrize("cutoff", [None, 20.0])
 def test_process_draws_the_same_png_as_this_process(cutoff):
     w, c = _curves()
@@ -54,10 +60,10 @@ def test_a_failed_process_gives_none_and_the_certificate_draws_it_here(monkeypat
     w, c = _curves()
     worker.submit(w, c, Delta_s=1e-3, q_filter_cutoff_hz=None)
     assert worker.result() is None
-    monkeypatch.setenv("RCOPT_FIGURE_PROCESS", "0")
+    monkeypatch.setenv(vf.FIGURE_PROCESS_ENV, "0")
     assert vf.start_figure_worker() is None
 
-    monkeypatch.delenv("RCOPT_FIGURE_PROCESS")
+    monkeypatch.setenv(vf.FIGURE_PROCESS_ENV, "1")
     spec = load_problem(PAINTING)
     worker = vf.start_figure_worker()
     report = cert.certify_problem(spec, scope="nominal", figure=worker)
@@ -70,3 +76,16 @@ def test_a_failed_process_gives_none_and_the_certificate_draws_it_here(monkeypat
     assert here.figure[1] == report.figure[1]
     assert here.gain_full.gamma == report.gain_full.gamma
     np.testing.assert_array_equal(here.decay.P, report.decay.P)
+
+
+def test_the_process_is_started_only_when_a_core_is_free(monkeypatch):
+    monkeypatch.delenv(vf.FIGURE_PROCESS_ENV)
+    free = vf._a_core_is_free
+    monkeypatch.setattr(vf, "_a_core_is_free", lambda: False)
+    assert vf.start_figure_worker() is None
+    monkeypatch.setattr(vf, "_a_core_is_free", lambda: True)
+    worker = vf.start_figure_worker()
+    assert worker is not None
+    worker.close()
+    monkeypatch.setattr(vf.os, "cpu_count", lambda: 1)
+    assert free() is False
