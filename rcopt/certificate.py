@@ -1115,24 +1115,11 @@ def prepare_certificate(spec: ProblemSpec, *, scope: str = "plant") -> float:
     return time.perf_counter() - t0
 
 
-def _certify_beside(
-    spec: ProblemSpec, scope: str, lmi: LmiSettings, system: ErrorSystem, t_sys: float,
-    beside: _Beside, *, ilc_settings: IlcAnalysisSettings | None, robustness: bool,
-    robustness_lifted: bool, setup: TrialSetup | None, figure: bool | FigureWorker,
-) -> StabilityReport:
-    """:func:`certify_problem` once the error system is built: the LMIs in ``beside``'s
-    threads (started first, the longest solve, the plant's gain LMI, among them), the
-    learning analyses and the figure in this one."""
-    plant = scope != "nominal"
-    if plant:  # the plant's gain LMI first: the longest solve
-        # its program is built here, before the other threads start and need the GIL, so
-        # that its solve (which releases the GIL) starts at once
-        pgain_f = beside.start(_solve_plant_gain, _plant_gain_program(spec, setup))
-    nominal = _start_nominal(system, lmi, beside)
-    if plant:
-        pdec_f = beside.start(_plant_decay, spec)
+def _nominal_ilc(spec: ProblemSpec, setup: TrialSetup | None,
+                 ilc_settings: IlcAnalysisSettings | None) -> IlcAnalysis:
+    """The nominal lifted ILC analysis of the file's gains on the trial's horizon."""
     il = spec.ilc
-    ilc = ilc_convergence(
+    return ilc_convergence(
         spec.controller.Kp,
         spec.controller.Kd,
         il.kp,
@@ -1144,9 +1131,33 @@ def _certify_beside(
         form=il.form,
         settings=ilc_settings,
     )
-    if not isinstance(figure, bool):  # the figure's process draws while the LMIs are solved
+
+
+def _certify_beside(
+    spec: ProblemSpec, scope: str, lmi: LmiSettings, system: ErrorSystem, t_sys: float,
+    beside: _Beside, *, ilc_settings: IlcAnalysisSettings | None, robustness: bool,
+    robustness_lifted: bool, setup: TrialSetup | None, figure: bool | FigureWorker,
+) -> StabilityReport:
+    """:func:`certify_problem` once the error system is built: the LMIs in ``beside``'s
+    threads (started first, the longest solve, the plant's gain LMI, among them), the
+    learning analyses and the figure in this one."""
+    ilc = None
+    if not isinstance(figure, bool):
+        # the ILC analysis first (0.02-0.05 s): the figure's process, which has imported
+        # matplotlib meanwhile, then draws while this process starts the LMIs
+        ilc = _nominal_ilc(spec, setup, ilc_settings)
         figure.submit(ilc.omega_rad_s, ilc.condition, Delta_s=ilc.Delta_s,
                       q_filter_cutoff_hz=ilc.q_filter_cutoff_hz, analysed=ilc.analysed)
+    plant = scope != "nominal"
+    if plant:  # the plant's gain LMI first: the longest solve
+        # its program is built here, before the other threads start and need the GIL, so
+        # that its solve (which releases the GIL) starts at once
+        pgain_f = beside.start(_solve_plant_gain, _plant_gain_program(spec, setup))
+    nominal = _start_nominal(system, lmi, beside)
+    if plant:
+        pdec_f = beside.start(_plant_decay, spec)
+    if ilc is None:
+        ilc = _nominal_ilc(spec, setup, ilc_settings)
     t = time.perf_counter()
     sat = _saturation(spec, setup)
     t_sat = time.perf_counter() - t
