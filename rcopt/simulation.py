@@ -858,12 +858,15 @@ class SimulationResult:
         pct_first = ", ".join(f"{p:.3g}" for p in self.rms_percent[0])
         pct_last = ", ".join(f"{p:.3g}" for p in self.rms_percent[-1])
         return "\n".join([
-            f"task {self.task}: {self.n_trials} trials of {self.duration_s:g} s, "
+            f"task {self.task}: {self.n_trials} trial{'s' if self.n_trials > 1 else ''} of "
+            f"{self.duration_s:g} s, "
             f"h = {self.sample_time_s:g} s ({self.backend} rollout)",
             f"learning: {self.learning}",
             f"RMS error trial 1:  {self.rms_rad[0]:.4g} rad ({pct_first} % of range per joint)",
+        ] + ([  # one trial: no last trial beside the first, no ratio
             f"RMS error trial {self.n_trials}: {self.rms_rad[-1]:.4g} rad ({pct_last} % of "
             f"range per joint), ratio {self.rms_rad[-1] / self.rms_rad[0]:.3g}",
+        ] if self.n_trials > 1 else []) + [
             f"error floor {self.error_floor_rad:.4g} rad (median of the last "
             f"{FLOOR_FRACTION:.0%} of trials), "
             f"reached within {FLOOR_WITHIN:.0%} at trial {self.floor_trial}",

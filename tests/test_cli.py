@@ -227,6 +227,22 @@ def test_simulate_has_force_and_replaces_only_its_own_folder(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sim", "three.toml"]
 
 
+@pytest.mark.parametrize("iterations", [1, 2])
+def test_simulate_prints_each_trial_it_ran_once(tmp_path, capsys, iterations):
+    """One trial: one RMS line, no 'trial 1' twice and no last/first ratio of a trial with
+    itself; two trials: the first and the last, with their ratio."""
+    task = tmp_path / "three.toml"
+    task.write_text(THREE_LINKS)
+    args = ["simulate", "--task", str(task), "--no-progress", "--iterations", str(iterations)]
+    assert cli.main(args) == 0
+    out = capsys.readouterr().out.splitlines()
+    rms = [line for line in out if line.startswith("RMS error trial")]
+    assert [line.split(":")[0] for line in rms] == [
+        f"RMS error trial {i}" for i in dict.fromkeys([1, iterations])]
+    assert any("ratio" in line for line in rms) is (iterations > 1)
+    assert out[0].startswith(f"task three_link: {iterations} trial{'s' * (iterations > 1)} of ")
+
+
 # --------------------------------------------------------------------------------------------
 # Exit codes agree with the verdict
 # --------------------------------------------------------------------------------------------
