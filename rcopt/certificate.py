@@ -1279,7 +1279,8 @@ def with_learning_law(report: StabilityReport, cond: Any) -> StabilityReport:
 
 
 def certify_urdf(
-    spec: ProblemSpec, *, scope: str = "plant", box: JointBox | None = None
+    spec: ProblemSpec, *, scope: str = "plant", box: JointBox | None = None,
+    setup: TrialSetup | None = None,
 ) -> BoxCertificate:
     """Certify a problem file whose ``[robot]`` is a URDF arm, over the URDF's joint box.
 
@@ -1296,6 +1297,10 @@ def certify_urdf(
         What to certify (``"set"`` is not covered for URDF arms: the verdict says so).
     box : rcopt.box_certificate.JointBox, optional
         A smaller box than the URDF's to cover (the scope then names it and its ranges).
+    setup : rcopt.trial.TrialSetup, optional
+        The trial whose horizon (N = T / h) the lifted bound covers, with a Q-filter or
+        delta >= 2 (default the file's duration; with ``[design].free_duration`` the designed
+        one differs); without either the symbol bound covers every horizon.
 
     Returns
     -------
@@ -1316,7 +1321,8 @@ def certify_urdf(
     if scope not in SCOPES:
         raise InputError(f"scope = {scope!r}; expected one of {', '.join(map(repr, SCOPES))}.")
     return certify_urdf_problem(spec, scope=scope, scope_name=SCOPE_NAMES[scope],
-                                margin=LEARNING_MARGIN, accuracy=LEARNING_ACCURACY, box=box)
+                                margin=LEARNING_MARGIN, accuracy=LEARNING_ACCURACY, box=box,
+                                setup=setup)
 
 
 # ============================================================================================

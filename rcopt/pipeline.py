@@ -628,13 +628,24 @@ def _certificate_reads_the_reference(spec: ProblemSpec, scope: str) -> bool:
     bounds of the plant's gain LMI). Only for the scope ``"nominal"`` without either setting is
     the certificate of ``setup=None`` (the file's duration) the one of every method's trial,
     so that it can be computed before the best method is known. A URDF arm's
-    (:func:`rcopt.certificate.certify_urdf`) reads no trial: its learning bound is the
-    symbol's, which covers every horizon, and its decay LMI has no input bounds.
+    (:func:`rcopt.certificate.certify_urdf`) reads the trial's horizon only where a Q-filter
+    or delta >= 2 makes the finite-horizon lifted bound decide (:func:`_urdf_reads_the_horizon`),
+    and that horizon is the file's unless ``[design].free_duration`` is on; its decay LMI has
+    no input bounds. An ``[ilc].law`` other than ``"pd"`` reads the trial for either arm
+    (:func:`rcopt.law_comparison.law_conditions`: the law's conditions on its reference).
     """
-    if spec.robot.is_urdf:
-        return False
     free = spec.path is not None and spec.design.free_duration
+    if spec.robot.is_urdf:
+        return spec.ilc.law != "pd" or (free and _urdf_reads_the_horizon(spec))
     return free or spec.controller.torque_limit is not None or scope != "nominal"
+
+
+def _urdf_reads_the_horizon(spec: ProblemSpec) -> bool:
+    """Whether a URDF arm's certificate depends on the trial's duration: with a Q-filter or
+    delta = round(Delta / h) >= 2 its learning law is decided by the lifted bound on the
+    trial's N = T / h samples; otherwise by the symbol bound, which covers every horizon."""
+    delta = int(round(spec.ilc.Delta_s / spec.simulation.sample_time_s))
+    return spec.ilc.q_filter_cutoff_hz is not None or delta >= 2
 
 
 def _check_methods(spec: ProblemSpec, methods: Sequence[str] | None, placement: str) -> list[str]:
@@ -716,17 +727,18 @@ def _certify(
     is :func:`rcopt.certificate.certify_urdf`'s, the one ``rcopt verify`` gives, over the task's
     joint box (:func:`rcopt.box_certificate.task_joint_box`: the joint range of the path's
     inverse kinematics with a margin; :func:`_stay_in_box` checks the trials stay in it) for a
-    ``[path]``, else over the URDF's; it reads no trial (``setup`` and ``robustness`` do not
-    enter); with an
-    ``[ilc].law`` other than ``"pd"`` that law's own conditions
-    (:func:`rcopt.law_comparison.law_conditions`) must hold too, as ``rcopt verify`` has it.
+    ``[path]``, else over the URDF's; of ``setup`` it reads the duration only, the horizon of
+    the lifted bound with a Q-filter or delta >= 2 (:func:`_urdf_reads_the_horizon`), and
+    ``robustness`` does not enter; with an ``[ilc].law`` other than ``"pd"`` that law's own
+    conditions (:func:`rcopt.law_comparison.law_conditions`, on ``setup``'s trial) must hold
+    too, as ``rcopt verify`` has it.
     None and the reason when a URDF arm's certificate refuses the file (an
     :class:`InputError`).
     """
     if spec.robot.is_urdf:
         try:
             joints = None if spec.path is None else task_joint_box(spec)
-            box = certify_urdf(spec, scope=scope, box=joints)
+            box = certify_urdf(spec, scope=scope, box=joints, setup=setup)
         except InputError as err:
             return None, " ".join(str(err).split())
         if spec.ilc.law != "pd":
@@ -887,7 +899,8 @@ def design(
         the horizon, the reference's peaks for the plant's gain LMI, the torque for a limit),
         beside the codegen stage and the report's figures; for ``scope="nominal"`` without
         ``[design].free_duration`` and ``[controller].torque_limit``, and for a URDF arm
-        (whose certificate reads no trial), it starts before the first reference. The
+        with the ``"pd"`` law and no lifted bound on a designed duration (whose certificate
+        then reads no trial of a method), it starts before the first reference. The
         stage's ``elapsed_s`` is then its own wall time in the worker, so the stages' times
         add up to more than ``timings_s["total"]``; its message says so.
     while_certifying : callable, optional
@@ -1032,7 +1045,7 @@ def design(
     # its designed duration), the horizon of its reported trials and of the C package
     cert_setup = setups[best.method] if best else next(iter(setups.values()), None)
     if (early and cert_setup is not None and cert_setup.duration_s != spec.duration_s
-            and not spec.robot.is_urdf):  # a URDF arm's covers every horizon
+            and (not spec.robot.is_urdf or _urdf_reads_the_horizon(spec))):
         background = None  # not the horizon the early certificate covers: certify again
     if worker is not None and worker.alive and background is None:
         certify_beside(cert_setup)  # beside the law comparison and codegen stage

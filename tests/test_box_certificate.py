@@ -302,6 +302,32 @@ def test_q_filtered_urdf_arm_is_certified_by_the_lifted_bound():
     assert data["learning"]["lifted"]["upper"] == lb["upper"]
 
 
+def test_design_certifies_a_q_filtered_urdf_arm_on_the_designed_horizon():
+    """With [design].free_duration the trial's duration is the designed one, not the file's:
+    rcopt design's certificate of a URDF arm whose lifted bound decides (a Q-filter) covers
+    the trial's N samples (before: the file's 6 s, N = 6000, whatever the trial was), and it
+    is not computed ahead of the trial; without a Q-filter the symbol covers every horizon."""
+    import dataclasses
+
+    from rcopt import pipeline
+
+    spec = load_problem(problems_dir() / "ur5_painting.toml")
+    filtered = dataclasses.replace(spec, ilc=dataclasses.replace(spec.ilc,
+                                                                 q_filter_cutoff_hz=20.0))
+    free = dataclasses.replace(filtered, design=dataclasses.replace(filtered.design,
+                                                                    free_duration=True))
+    reads = pipeline._certificate_reads_the_reference
+    assert reads(free, "nominal") and not reads(filtered, "nominal")
+    assert not reads(dataclasses.replace(spec, design=free.design), "nominal")
+
+    class Designed:  # the trial of a reference whose duration IPOPT shortened to 0.6 s
+        duration_s = 0.6
+
+    box, note = pipeline._certify(free, setup=Designed(), scope="nominal", robustness=False)
+    assert note == "" and box.learning["lifted"]["n_samples"] == 600
+    assert "lifted operator on the trial's horizon" in dict(box.coverage)["learning law"]
+
+
 @pytest.mark.slow
 def test_rcopt_verify_ur5_painting_gives_a_scoped_verdict(tmp_path, capsys):
     from rcopt.cli import main
