@@ -40,6 +40,22 @@ def _describe(value: Any) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
+def _first_bad(arr: np.ndarray, ok: np.ndarray) -> str:
+    """``"[i] = v"`` of the first entry of a 1-D ``arr`` where ``ok`` is False."""
+    i = int(np.argmin(ok))
+    return f"[{i}] = {float(arr[i])!r}"
+
+
+def _first_not_real(value: Any) -> str | None:
+    """``"[i] = v"`` of the first entry of a flat sequence that is not a real number, if any."""
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        return None
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+            return f"[{i}] = {_describe(v)}"
+    return None
+
+
 def check_scalar(
     name: str,
     value: Any,
@@ -80,6 +96,9 @@ def check_vector(
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as err:
+        bad = _first_not_real(value)
+        if bad is not None:  # one entry of a flat list: name it
+            raise InputError(f"{name}{bad}; expected a real number (an entry of a vector).") from err
         raise InputError(
             f"{name} = {_describe(value)}; expected a vector of real numbers."
         ) from err
@@ -92,11 +111,12 @@ def check_vector(
     if arr.size < min_size:
         raise InputError(f"{name} has {arr.size} entries; expected at least {min_size}.")
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name} = {_describe(value)}; expected finite numbers (no NaN or inf).")
+        raise InputError(f"{name}{_first_bad(arr, np.isfinite(arr))}; expected finite numbers "
+                         "(no NaN or inf).")
     if positive and not np.all(arr > 0):
-        raise InputError(f"{name} = {_describe(value)}; expected every entry > 0.")
+        raise InputError(f"{name}{_first_bad(arr, arr > 0)}; expected every entry > 0.")
     if nonnegative and not np.all(arr >= 0):
-        raise InputError(f"{name} = {_describe(value)}; expected every entry >= 0.")
+        raise InputError(f"{name}{_first_bad(arr, arr >= 0)}; expected every entry >= 0.")
     return arr
 
 

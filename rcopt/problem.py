@@ -1220,9 +1220,11 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
         choices = meta["choices"]
         if not isinstance(raw, list) or not raw:
             raise ctx.fail(key, raw, "a non-empty list of " + ", ".join(repr(c) for c in choices))
-        for item in raw:
+        for i, item in enumerate(raw):
             if item not in choices:
-                raise ctx.fail(key, raw, "entries from " + ", ".join(repr(c) for c in choices))
+                hint = _did_you_mean(item, choices).strip() if isinstance(item, str) else ""
+                raise ctx.fail(f"{key}[{i}]", item, "one of "
+                               + ", ".join(repr(c) for c in choices) + (f" ({hint})" if hint else ""))
         if len(set(raw)) != len(raw):
             raise ctx.fail(key, raw, "a list without repeated entries")
         return tuple(raw)
@@ -1236,7 +1238,8 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
             return tuple([_number(ctx, key, raw, sign, expected)] * n)
         if not isinstance(raw, list) or len(raw) != n:
             raise ctx.fail(key, raw, expected)
-        return tuple(_number(ctx, key, x, sign, expected) for x in raw)
+        entry = f"{_SIGN_WORDS[sign]}{unit_txt} (one per joint)"
+        return tuple(_number(ctx, f"{key}[{i}]", x, sign, entry) for i, x in enumerate(raw))
     if kind.startswith("vector"):
         sign = kind[len("vector") :]
         length = meta.get("length")
@@ -1245,16 +1248,17 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
         expected = f"{count}{words}{unit_txt}"
         if not isinstance(raw, list) or not raw or (length and len(raw) != length):
             raise ctx.fail(key, raw, expected)
-        return tuple(_number(ctx, key, x, sign, expected) for x in raw)
+        entry = f"{_SIGN_WORDS[sign]}{unit_txt}"
+        return tuple(_number(ctx, f"{key}[{i}]", x, sign, entry) for i, x in enumerate(raw))
     if kind == "int_list":
         length = meta.get("length")
         minimum = meta.get("minimum", 0)
         expected = f"{length} whole numbers >= {minimum}"
         if not isinstance(raw, list) or (length and len(raw) != length):
             raise ctx.fail(key, raw, expected)
-        for x in raw:
+        for i, x in enumerate(raw):
             if not isinstance(x, int) or isinstance(x, bool) or x < minimum:
-                raise ctx.fail(key, raw, expected)
+                raise ctx.fail(f"{key}[{i}]", x, f"a whole number >= {minimum}")
         return tuple(int(x) for x in raw)
     if kind == "points":
         if ctx.dim == 2:
@@ -1264,10 +1268,11 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
         if not isinstance(raw, list) or len(raw) < 2:
             raise ctx.fail(key, raw, f"a list of at least 2 {point}s in m")
         pts = []
-        for p in raw:
+        for i, p in enumerate(raw):
             ok = isinstance(p, list) and len(p) == ctx.dim
             if not ok or not all(_is_number(c) and math.isfinite(c) for c in p):
-                raise ctx.fail(key, p, f"an {point} of numbers in m (the tool tip of {what})")
+                raise ctx.fail(f"{key}[{i}]", p,
+                               f"an {point} of numbers in m (the tool tip of {what})")
             pts.append(tuple(float(c) for c in p))
         return tuple(pts)
     if kind == "orientations":
@@ -1287,6 +1292,9 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
             return tuple([tuple(float(c) for c in raw)] * 3)
         if isinstance(raw, list) and len(raw) == 3 and all(triple(r) for r in raw):
             return tuple(tuple(float(c) for c in r) for r in raw)
+        if isinstance(raw, list) and len(raw) == 3 and all(isinstance(r, list) for r in raw):
+            i = next(i for i, r in enumerate(raw) if not triple(r))  # three parts, one bad
+            raise ctx.fail(f"{key}[{i}]", raw[i], "a [roll, pitch, yaw] of 3 numbers in rad")
         raise ctx.fail(key, raw, expected)
     if kind == "gravity":
         if ctx.dim == 2:
@@ -1305,9 +1313,10 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
         if not isinstance(raw, list) or len(raw) < 2:
             raise ctx.fail(key, raw, expected)
         rows = []
-        for r in raw:
-            if not isinstance(r, list) or len(r) != n or not all(_is_number(c) for c in r):
-                raise ctx.fail(key, r, f"a row of {n} numbers in rad (one per joint)")
+        for i, r in enumerate(raw):
+            ok = isinstance(r, list) and len(r) == n
+            if not ok or not all(_is_number(c) and math.isfinite(c) for c in r):
+                raise ctx.fail(f"{key}[{i}]", r, f"a row of {n} numbers in rad (one per joint)")
             rows.append(tuple(float(c) for c in r))
         return tuple(rows)
     raise AssertionError(f"unknown field kind {kind}")  # pragma: no cover

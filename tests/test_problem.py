@@ -195,6 +195,50 @@ def test_bad_files_give_exit_2_and_one_line(tmp_path, capsys, old, new, fragment
         assert fragment in lines[0], (fragment, lines[0])
 
 
+@pytest.mark.parametrize(
+    "old, new, ending",
+    [
+        ("masses = [5.0, 3.0]", 'masses = [5.0, "heavy"]',
+         "[robot].masses[1] = 'heavy'; expected a positive number in kg."),
+        ("Kp = [100.0, 100.0]", 'Kp = [100.0, "stiff"]',
+         "[controller].Kp[1] = 'stiff'; expected a positive number in 1/s^2 (one per joint)."),
+        ("[0.6, 1.0], [1.0, 1.0]", '[0.6, 1.0], [1.0, "up"]',
+         "[path].waypoints[3] = [1.0, 'up']; expected an [x, y] pair of numbers in m (the tool "
+         "tip of a planar arm)."),
+        ("[0.6, 1.0], [1.0, 1.0]", "[0.6, 1.0], [1.0, 1.0, 0.0]",
+         "[path].waypoints[3] = [1.0, 1.0, 0.0]; expected an [x, y] pair of numbers in m (the "
+         "tool tip of a planar arm)."),
+        ("parts = [2, 10]", 'parts = [2, "ten"]',
+         "[path].parts[1] = 'ten'; expected a whole number >= 0."),
+        ('"improved", "quintic"', '"improvd", "quintic"',
+         "[trajectory].methods[1] = 'improvd'; expected one of 'cubic', 'improved', "
+         "'quintic', 'rational' (did you mean improved?)."),
+    ],
+)
+def test_a_bad_list_entry_names_file_key_index_and_value(tmp_path, capsys, old, new, ending):
+    """One line: the file, key[index] (0-based, as TOML arrays and the files' comments count),
+    the entry and what one entry must be; not the entry alone, nor the whole list."""
+    path = _variant(tmp_path, old, new)
+    code, out, err = _run_check(path, capsys)
+    assert code == 2 and out == ""
+    (line,) = err.strip().splitlines()
+    assert line == f"rcopt check: error: {path}: {ending}"
+
+
+def test_a_bad_joint_path_row_names_its_index(tmp_path):
+    """[joint_path].waypoints_rad: the row, by index (a non-finite number is refused too)."""
+    text = PAINTING.read_text()
+    start, end = text.index("[path]"), text.index("[trajectory]")
+    joint = ("[joint_path]\nwaypoints_rad = [[0.0, 0.5], [0.4, nan], [0.0, 0.5]]\n"
+             "segment_durations_s = [0.5, 0.5]\n\n")
+    path = tmp_path / "joint.toml"
+    path.write_text(text[:start] + joint + text[end:])
+    with pytest.raises(ProblemFileError) as err:
+        load_problem(path)
+    assert str(err.value) == (f"{path}: [joint_path].waypoints_rad[1] = [0.4, nan]; expected a "
+                              "row of 2 numbers in rad (one per joint).")
+
+
 def test_missing_section_is_an_error(tmp_path, capsys):
     text = PAINTING.read_text()
     start = text.index("[controller]")
@@ -282,13 +326,12 @@ def test_help_and_module_entry_point():
         (
             "durations_s = [1.0, 4.0, 1.0]",
             "durations_s = [1.0, -4.0, 1.0]",
-            "[path].durations_s = -4.0; expected 3 positive numbers in s.",
+            "[path].durations_s[1] = -4.0; expected a positive number in s.",
         ),
         (
             "Kd = [20.0, 20.0]",
             "Kd = [20.0, -1.0]",
-            "[controller].Kd = -1.0; expected 2 positive numbers in 1/s (one per joint) or one "
-            "number for all joints.",
+            "[controller].Kd[1] = -1.0; expected a positive number in 1/s (one per joint).",
         ),
     ],
 )
@@ -352,3 +395,24 @@ def test_a_shipped_file_name_typed_as_a_path_points_to_the_task(tmp_path, monkey
     assert "did you mean painting?" in capsys.readouterr().err
     (tmp_path / "painting.toml").write_text(PAINTING.read_text())  # a file here is used
     assert resolve_task("painting.toml") == Path("painting.toml")
+
+
+@pytest.mark.parametrize(
+    "value, kw, message",
+    [
+        ([0.5, "x"], {}, "q[1] = 'x'; expected a real number (an entry of a vector)."),
+        ([0.5, -2.0], {"positive": True}, "q[1] = -2.0; expected every entry > 0."),
+        ([0.5, float("inf")], {}, "q[1] = inf; expected finite numbers (no NaN or inf)."),
+        ([0.0, -1.0], {"nonnegative": True}, "q[1] = -1.0; expected every entry >= 0."),
+        ("ab", {}, "q = 'ab'; expected a vector of real numbers."),
+    ],
+)
+def test_check_vector_names_the_entry_it_refuses(value, kw, message):
+    """The library's validator (rcopt._validation) names a bad entry by index, as the
+    problem-file parser does."""
+    from rcopt._validation import check_vector
+    from rcopt.errors import InputError
+
+    with pytest.raises(InputError) as err:
+        check_vector("q", value, **kw)
+    assert str(err.value) == message
