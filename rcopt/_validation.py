@@ -98,7 +98,9 @@ def check_vector(
     except (TypeError, ValueError) as err:
         bad = _first_not_real(value)
         if bad is not None:  # one entry of a flat list: name it
-            raise InputError(f"{name}{bad}; expected a real number (an entry of a vector).") from err
+            raise InputError(
+                f"{name}{bad}; expected a real number (an entry of a vector)."
+            ) from err
         raise InputError(
             f"{name} = {_describe(value)}; expected a vector of real numbers."
         ) from err

@@ -1223,8 +1223,9 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
         for i, item in enumerate(raw):
             if item not in choices:
                 hint = _did_you_mean(item, choices).strip() if isinstance(item, str) else ""
-                raise ctx.fail(f"{key}[{i}]", item, "one of "
-                               + ", ".join(repr(c) for c in choices) + (f" ({hint})" if hint else ""))
+                listed = ", ".join(repr(c) for c in choices)
+                raise ctx.fail(f"{key}[{i}]", item,
+                               f"one of {listed}" + (f" ({hint})" if hint else ""))
         if len(set(raw)) != len(raw):
             raise ctx.fail(key, raw, "a list without repeated entries")
         return tuple(raw)
