@@ -483,33 +483,62 @@ def test_worst_case_search_shows_progress(tmp_path, capsys):
     assert capsys.readouterr().err == ""
 
 
-def test_local_cluster_starts_with_ctrl_c_ignored_and_a_worker_preload(monkeypatch):
-    """The workers inherit SIGINT ignored at their start; the preload covers restarts."""
+def _sigint_blocked() -> bool:
+    return signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+
+
+@pytest.mark.parametrize("ctrl_c", [False, True], ids=["quiet", "Ctrl-C during the start"])
+def test_local_cluster_starts_with_ctrl_c_held_and_a_worker_preload(monkeypatch, ctrl_c):
+    """The workers start with SIGINT blocked (inherited across their exec; the preload makes
+    them ignore it, restarts too); a Ctrl-C during the cluster's start is held, not ignored,
+    and given to the study's handler once the start is done (before: SIG_IGN, and that
+    Ctrl-C was lost), and the cluster and client are closed."""
     import dask.distributed
 
     from rcopt.sweep import _study
     from rcopt.sweep._worker_setup import dask_setup
 
-    seen = {}
+    seen: dict = {"events": []}
 
     class Cluster:
         def __init__(self, **kw):
-            seen["during"], seen["kw"] = signal.getsignal(signal.SIGINT), kw
+            seen["blocked"], seen["kw"] = _sigint_blocked(), kw
+            seen["during"] = signal.getsignal(signal.SIGINT)
+            if ctrl_c:
+                os.kill(os.getpid(), signal.SIGINT)  # as Ctrl-C does, half-way through
+            seen["events"].append("started")
 
         def close(self):
-            seen["closed"] = True
+            seen["events"].append("cluster closed")
+
+    class Client:
+        def __init__(self, cluster):
+            seen["events"].append("client")
+
+        def close(self):
+            seen["events"].append("client closed")
 
     monkeypatch.setattr(dask.distributed, "LocalCluster", Cluster)
-    monkeypatch.setattr(dask.distributed, "Client", lambda cluster: ("client", cluster))
+    monkeypatch.setattr(dask.distributed, "Client", Client)
 
-    def handler(signum, frame):  # pragma: no cover - not called
+    def handler(signum, frame):
+        seen["events"].append("SIGINT")
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGINT, handler)
     try:
-        client, cluster, n = _study._client(SweepSettings(samples=1, workers=3, progress=False))
-        assert seen["during"] == signal.SIG_IGN and signal.getsignal(signal.SIGINT) is handler
-        assert n == 3 and seen["kw"]["n_workers"] == 3
+        settings = SweepSettings(samples=1, workers=3, progress=False)
+        if ctrl_c:
+            with pytest.raises(KeyboardInterrupt):
+                _study._client(settings)
+            assert seen["events"] == ["started", "client", "SIGINT", "client closed",
+                                      "cluster closed"]
+        else:
+            client, cluster, n = _study._client(settings)
+            assert n == 3 and seen["events"] == ["started", "client"]
+        assert seen["blocked"] and seen["during"] not in (signal.SIG_IGN, signal.SIG_DFL)
+        assert not _sigint_blocked() and signal.getsignal(signal.SIGINT) is handler
+        assert seen["kw"]["n_workers"] == 3
         assert seen["kw"]["preload"] == ["rcopt.sweep._worker_setup"]
         dask_setup(None)  # what a (restarted) worker runs at its start
         assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
@@ -578,3 +607,34 @@ def test_ctrl_c_leaves_a_consistent_folder(tmp_path):
     cert = json.loads((out / "sweep.json").read_text())["certificate"]
     assert (f"certificate for the set's masses, inertias and payload: {cert['verdict']}"
             in rerun.stdout), rerun.stdout
+
+
+@pytest.mark.slow
+def test_one_ctrl_c_during_the_cluster_start_stops_the_study(tmp_path):
+    """SIGINT to `rcopt sweep` while its LocalCluster starts (study.json says 'running', no
+    sample yet): exit 130 with the one line, state 'interrupted', no worker tracebacks; before,
+    the start ignored it and the study ran to the end (exit 0)."""
+    task = _small(tmp_path)
+    out = tmp_path / "s"
+    cmd = [sys.executable, "-m", "rcopt", "sweep", "--task", str(task), "--samples", "12",
+           "--iterations", "3", "--workers", "2", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+
+    def running() -> bool:
+        try:
+            return json.loads((out / "study.json").read_text())["status"] == "running"
+        except (OSError, ValueError, KeyError):
+            return False
+
+    while not running():
+        time.sleep(0.01)
+        assert proc.poll() is None
+    time.sleep(0.5)  # inside the cluster's start (seconds)
+    assert not list(out.glob("samples/part-*.parquet"))
+    os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C does: the starting workers get it too
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.splitlines() == ["rcopt sweep: interrupted (SIGINT)"], err
+    assert json.loads((out / "study.json").read_text())["status"] == "interrupted"

@@ -16,6 +16,7 @@ True
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
@@ -33,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from rcopt import _interrupt
 from rcopt._validation import check_choice, check_scalar
 from rcopt.errors import RcoptError
 from rcopt.problem import ProblemSpec
@@ -167,26 +169,74 @@ def _client(settings: SweepSettings) -> tuple[Any, Any, int]:
     n = settings.workers or os.cpu_count() or 1
     # Ctrl-C reaches the workers too (one process group): the study handles it (it cancels the
     # tasks, writes the folder's state and closes the cluster), the workers ignore it. They are
-    # started with SIGINT ignored, which a process keeps across its exec (so none prints a
-    # traceback half-way through its start-up); a worker restarted later sets it itself
-    # (_worker_setup). A Ctrl-C during the cluster's start (a few seconds) is not seen.
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    # started with SIGINT blocked (_sigint_held), which a process keeps across its exec, so
+    # none prints a traceback half-way through its start-up; each then ignores it
+    # (_worker_setup, a restarted worker too). A Ctrl-C during the cluster's start (a few
+    # seconds) waits in the study's process until the start is done, then stops the study.
+    started: list[Any] = []  # closed again if the start is interrupted
     try:
-        cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-            silence_logs=40,  # logging.ERROR: a killed worker is reported by the study, not logs
-            preload=["rcopt.sweep._worker_setup"],
-        )
+        with _sigint_held():
+            started.append(LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                silence_logs=40,  # logging.ERROR: a killed worker is reported by the study
+                preload=["rcopt.sweep._worker_setup"],
+            ))
+            started.append(Client(started[0]))
+    except BaseException:
+        with _sigint_held():
+            _close(*reversed(started))
+        raise
+    return started[1], started[0], n
+
+
+@contextlib.contextmanager
+def _sigint_held() -> Any:
+    """Hold a SIGINT (Ctrl-C) back inside the block and deliver it at its end.
+
+    In the main thread SIGINT is blocked (``pthread_sigmask``): processes started inside the
+    block, and threads (Dask's event loop, which starts the workers and restarts them), keep
+    it blocked, so a Ctrl-C never reaches them; one that reaches a thread started before is
+    recorded by a handler of the block's own. At the block's end the handler of before is back
+    and a Ctrl-C of the block is raised to it (:func:`signal.raise_signal`: rcopt's
+    :class:`rcopt._interrupt.Interrupted`, Python's ``KeyboardInterrupt``). Ignoring SIGINT
+    instead (``SIG_IGN``) would lose that Ctrl-C: the user would have to press again. With
+    rcopt's handlers (:func:`rcopt._interrupt.install`) a SIGTERM is held back too
+    (:func:`rcopt._interrupt.deferred`). Where there are no signal masks (Windows) SIGINT
+    is ignored inside the block, as before.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    masks = hasattr(signal, "pthread_sigmask")
+    held: list[int] = []
+    previous = signal.signal(signal.SIGINT,
+                             (lambda signum, frame: held.append(signum)) if masks
+                             else signal.SIG_IGN)
+    if masks:
+        # multiprocessing's resource tracker, started by the first process a thread spawns,
+        # unblocks SIGINT in that thread once it runs (CPython's resource_tracker): started
+        # here first, it leaves the mask of Dask's process-starting threads alone
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    with _interrupt.deferred():  # rcopt's: a SIGTERM (and the Ctrl-C) raised after the block
         try:
-            client = Client(cluster)
-        except BaseException:
-            cluster.close()
-            raise
-    finally:
-        if main:
+            yield
+        finally:
+            if masks:  # a Ctrl-C of the block is delivered here, to the block's handler
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
             signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
-    return client, cluster, n
+            if held:
+                signal.raise_signal(signal.SIGINT)  # to the handler of before
+
+
+def _close(*closable: Any) -> None:
+    """Close each of the Dask objects of a start that failed (client, cluster); one that
+    fails to close is left: the start's own error is what is raised."""
+    for c in closable:
+        with contextlib.suppress(Exception):
+            c.close()
 
 
 def _to_result(row: dict[str, Any], names: Sequence[str], n_trials: int) -> SampleResult:
@@ -383,15 +433,17 @@ def run_sweep(spec: ProblemSpec, out: str | Path, settings: SweepSettings, *,
         status = "failed"
         raise
     finally:
-        if own is not None:
-            own.close()
-        if cluster is not None:
-            cluster.close()
-        folder.write_state(
-            status, samples=n, started=started,
-            finished=datetime.now(UTC).isoformat(timespec="seconds"),
-            done=len(have), engine=engine,
-        )
+        # a Ctrl-C while the cluster closes waits until the folder's state is written
+        with _sigint_held():
+            if own is not None:
+                own.close()
+            if cluster is not None:
+                cluster.close()
+            folder.write_state(
+                status, samples=n, started=started,
+                finished=datetime.now(UTC).isoformat(timespec="seconds"),
+                done=len(have), engine=engine,
+            )
     search = [_to_result(r, names, n_trials) for r in search_rows]
     return SweepResult(
         spec=spec, dims=dims, fixed=fixed, samples=tuple(samples), search=tuple(search),

@@ -4,7 +4,9 @@ A ``LocalCluster``'s worker processes share the terminal's process group with ``
 Ctrl-C reaches them too, and each would end with a page of asyncio tracebacks before the
 study's own one line "interrupted". The study, in the parent process, handles the interrupt
 (it cancels the tasks, writes the folder's state and closes the cluster, which stops its
-workers); so each worker ignores SIGINT from its start (restarted workers too).
+workers); so each worker starts with SIGINT blocked (inherited from the study's start of
+the cluster, ``rcopt.sweep._study._sigint_held``) and ignores it from its set-up on
+(restarted workers too).
 
 Examples
 --------
