@@ -1166,6 +1166,16 @@ def _did_you_mean(name: str, known: Any, *, brackets: bool = False) -> str:
     return f" did you mean [{close[0]}]?" if brackets else f" did you mean {close[0]}?"
 
 
+def _required_key(doc: str, unit: str) -> str:
+    """What a missing required key is, from its field's doc and unit, for "expected ...":
+    ``"this key (position gain of e'' + Kd e' + Kp e = 0, in 1/s^2; docs/problem-format.md)"``."""
+    first, _, rest = doc.rstrip(".").partition(" ")
+    if len(first) > 2 and first[0].isupper() and first[1:].replace("-", "").islower():
+        first = first.lower()  # "Position gain" -> "position gain"; "Kp", "IPOPT" kept
+    unit_txt = "" if unit in ("-", "") else f", in {unit}"
+    return f"this key ({' '.join(filter(None, (first, rest)))}{unit_txt}; docs/problem-format.md)"
+
+
 def _is_number(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
@@ -1351,8 +1361,8 @@ def _parse_section(ctx: _Ctx, cls: type, table: Any, name: str) -> Any:
         if fname not in table:
             if f.default is dataclasses.MISSING:
                 raise ProblemFileError(
-                    f"{ctx.source}: {key} is missing; expected {meta['doc'].rstrip('.')}"
-                    f" ({meta['unit']})."
+                    f"{ctx.source}: {key} is missing; expected "
+                    f"{_required_key(meta['doc'], meta['unit'])}."
                 )
             default = f.default
             if default is not None and meta["kind"].startswith("joint"):
@@ -1723,8 +1733,8 @@ def load_problem(path: str | Path) -> ProblemSpec:
         ctx.n = len(_parse_value(ctx, "[robot].masses", masses, {"kind": "vector+"}, "kg"))
         if "lengths" not in robot:
             raise ProblemFileError(
-                f"{source}: [robot].lengths is missing; expected Link lengths l_i, joint to "
-                "joint (m)."
+                f"{source}: [robot].lengths is missing; expected "
+                f"{_required_key('Link lengths l_i, joint to joint.', 'm')}."
             )
     if limits is not None:
         _check_urdf_keys(ctx, data)

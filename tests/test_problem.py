@@ -256,6 +256,21 @@ def test_missing_key_is_an_error(tmp_path):
         load_problem(path)
 
 
+@pytest.mark.parametrize("line, message", [
+    ("Kp = [100.0, 100.0]     # 1/s^2\n",
+     "[controller].Kp is missing; expected this key (position gain of e'' + Kd e' + Kp e = 0, "
+     "in 1/s^2; docs/problem-format.md)."),
+    ('name = "painting"\n',
+     "[task].name is missing; expected this key (short name of the task, used in output folder "
+     "names; docs/problem-format.md)."),  # no unit: not "(-)"
+])
+def test_a_missing_key_says_what_it_is_and_its_unit(tmp_path, line, message):
+    path = _variant(tmp_path, line, "")
+    with pytest.raises(ProblemFileError) as err:
+        load_problem(path)
+    assert str(err.value) == f"{path}: {message}"
+
+
 def test_missing_file_and_debug_traceback(tmp_path, capsys):
     missing = tmp_path / "absent.toml"
     code, _, err = _run_check(missing, capsys)
