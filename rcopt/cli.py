@@ -113,10 +113,11 @@ def _check_study_out(out: str | Path) -> Path:
     return path
 
 
-def _check_count(flag: str, value: int | None) -> None:
-    """A count flag (``--iterations``, ``--workers``): a whole number >= 1, checked at once."""
-    if value is not None and value < 1:
-        raise InputError(f"{flag} = {value}; expected a whole number >= 1.")
+def _check_count(flag: str, value: int | None, minimum: int = 1) -> None:
+    """A count flag (``--iterations``, ``--workers``): a whole number >= ``minimum``, checked at
+    once."""
+    if value is not None and value < minimum:
+        raise InputError(f"{flag} = {value}; expected a whole number >= {minimum}.")
 
 
 def _parse_methods(text: str | None) -> list[str] | None:
@@ -483,13 +484,11 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from rcopt._validation import check_scalar
     from rcopt.sweep import SweepSettings, require_set, run_sweep, write_sweep_outputs
 
-    check_scalar("--samples", args.samples, integer=True, positive=True)
+    _check_count("--samples", args.samples)
     for flag in ("--search-starts", "--search-rounds"):
-        check_scalar(flag, getattr(args, flag[2:].replace("-", "_")), integer=True,
-                     nonnegative=True)
+        _check_count(flag, getattr(args, flag[2:].replace("-", "_")), minimum=0)
     _check_count("--iterations", args.iterations)
     _check_count("--workers", args.workers)
     spec = _load(args)

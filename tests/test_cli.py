@@ -622,6 +622,11 @@ SWEEP_WORK = (*HEAVY, "rcopt.sweep.run_sweep")
      "rcopt sweep: error: --workers = 0; expected a whole number >= 1."),
     (["sweep", "--task", "painting_sweep", "--samples", "2", "--iterations", "0", "--out", "OUT"],
      "rcopt sweep: error: --iterations = 0; expected a whole number >= 1."),
+    # as the other counts (they said "expected a positive number", "a number >= 0")
+    (["sweep", "--task", "painting_sweep", "--samples", "0", "--out", "OUT"],
+     "rcopt sweep: error: --samples = 0; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--search-starts", "-1", "--out",
+      "OUT"], "rcopt sweep: error: --search-starts = -1; expected a whole number >= 0."),
     (["design", "--task", "painting", "--methods", "cubic,quintc", "--out", "OUT"],
      "rcopt design: error: --methods = 'cubic,quintc': 'quintc' is not a spline method; expected "
      "a comma-separated list of distinct spline methods from cubic, improved, quintic, "
