@@ -536,7 +536,12 @@ def test_uncertainty_set_scope(capsys):
 def test_uncertainty_set_scope_decides_the_decay_lmi_over_the_set(tmp_path, capsys):
     """--scope set: the learning law, the decay LMI (rcopt.set_lmi's exact polytope of W) and
     the gain LMI over [uncertainty] all hold for +-10 % masses and inertias, so the verdict is
-    CERTIFIED for the set; a set beyond the learning law's robustness margin is refused."""
+    CERTIFIED for the set; a set beyond the learning law's robustness margin is refused.
+
+    The refused set is the nominal plant up to 30 % heavier masses and inertias (it was
+    +-30 %: over 15 min on a quiet machine, nearly all of it the decay LMI splitting the
+    light side of the box, rho up to 1.43, into sub-boxes; the learning law refuses the heavy
+    side, rho = 1 / 1.3 .. 0.81, in either set, and the decay LMI of this one needs no split)."""
     small = cert.certify_problem(load_problem(_variant(tmp_path, _uncertainty(0.1), name="s.toml")),
                                  scope="set")
     assert small.certified, small.reasons
@@ -554,13 +559,18 @@ def test_uncertainty_set_scope_decides_the_decay_lmi_over_the_set(tmp_path, caps
     assert d["plant"]["set_decay"]["certified"] is True
     assert d["plant"]["set_gain"]["certified"] is True
     jsonschema.validate(d, CERTIFICATE_SCHEMA)
-    # a set beyond the robustness margin of the shipped design (about 22 %) is refused
-    path = _variant(tmp_path, _uncertainty(0.3), name="l.toml")
+    # a set beyond the robustness margin of the shipped design (about 22 %) is refused, by
+    # the learning law over the set: its heavy plants' error band near 50 rad/s grows
+    heavy_side = {"[simulation]": (
+        "[uncertainty]\nmass_scale_min = 1.0\nmass_scale_max = 1.3\n"
+        "inertia_scale_min = 1.0\ninertia_scale_max = 1.3\n\n[simulation]")}
+    path = _variant(tmp_path, heavy_side, name="l.toml")
     assert main(["verify", "--task", str(path), "--scope", "set"]) == 1
     out = capsys.readouterr().out
     assert out.splitlines()[-1].startswith(f"NOT CERTIFIED for {cert.SET_SCOPE}")
     (row,) = [line for line in out.splitlines() if line.lstrip().startswith("ILC, mismatched")]
     assert "not certified" in row and "(uncertainty set," in row
+    assert "grows by about" in row and "rho = 0.7" in row  # the heavy side, rho near 1 / 1.3
 
 
 def _rms(spec, iterations):
