@@ -319,6 +319,9 @@ def test_design_certifies_a_q_filtered_urdf_arm_on_the_designed_horizon():
     reads = pipeline._certificate_reads_the_reference
     assert reads(free, "nominal") and not reads(filtered, "nominal")
     assert not reads(dataclasses.replace(spec, design=free.design), "nominal")
+    # another law's conditions are checked on the trial (law_conditions): after the best method
+    assert reads(dataclasses.replace(spec, ilc=dataclasses.replace(spec.ilc, law="gradient")),
+                 "nominal")
 
     class Designed:  # the trial of a reference whose duration IPOPT shortened to 0.6 s
         duration_s = 0.6
