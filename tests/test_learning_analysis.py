@@ -8,6 +8,8 @@ the verdict of the analysis is checked against the iteration itself.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from test_learning import LinearRollout
@@ -510,6 +512,8 @@ def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
     assert ok.status == STATUS and ok.holds and ok.scope == "plant of the file"
     assert ok.value < ok.limit == 1.0 - 1e-3
     assert "the finite trial is not covered" in ok.reason
+    # the comparison with 1 - margin follows the bound it compares, not the gain after it
+    assert re.match(r"sup sigma <= [0-9.]+ < 1 - margin = 0\.999: ", ok.reason), ok.reason
     r = spec.robot
     light = dataclasses.replace(spec, plant=dataclasses.replace(
         spec.plant, masses=tuple(0.4 * m for m in r.masses),
@@ -518,6 +522,7 @@ def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
     assert bad.status == STATUS and not bad.holds
     growth = bad.details.bound.growth_per_trial
     assert 1.2 < growth < 1.35 and "grows by" in bad.reason
+    assert re.match(r"sup sigma <= [0-9.]+ >= 1 - margin = 0\.999: on the plant", bad.reason)
     # a gradient step whose frozen gain reaches 2 at the worst configuration is refused
     big = plant_symbol_condition(spec, "gradient", step_size=2.2 * 2.39853**2 / 0.01**2)
     assert big.status == STATUS and not big.holds and "gain reaches 2" in big.reason
@@ -525,6 +530,156 @@ def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
     odd = plant_symbol_condition(spec, "norm-optimal", relaxation=[1.0], q_e=[1.0, 2.0],
                                  r=[1e-12, 1e-12], s=[0.0, 0.0])
     assert odd.status == "not analysed" and "differ between joints" in odd.reason
+
+
+def _painting(law="gradient", plant_scale=None, **ilc):
+    """painting.toml with ``[ilc]`` changed and, with ``plant_scale``, a plant whose masses and
+    inertias are that multiple of the model's."""
+    import dataclasses
+
+    from rcopt.problem import load_problem, problems_dir
+
+    spec = load_problem(problems_dir() / "painting.toml")
+    spec = dataclasses.replace(spec, ilc=dataclasses.replace(spec.ilc, law=law, **ilc))
+    if plant_scale is not None:
+        r = spec.robot
+        spec = dataclasses.replace(spec, plant=dataclasses.replace(
+            spec.plant, masses=tuple(plant_scale * m for m in r.masses),
+            inertias=tuple(plant_scale * i for i in r.inertias)))
+    return spec
+
+
+def test_the_trial_cover_contains_the_reference_and_the_tracking_margin():
+    """The configurations the plant condition proves (law_comparison.trial_cover): every
+    configuration of the reference (on the half-step grid, the RK4 stages), each widened by
+    the margin the task box of the URDF certificate allows for the tracking error, and the
+    exact range of cos theta2 over that interval; the worst configuration of lambda_min(M_n)
+    (theta2 = 0), which painting never visits, is outside it."""
+    from rcopt.box_certificate import TASK_BOX_MARGIN_RAD
+    from rcopt.law_comparison import trial_cover
+    from rcopt.learning.plant_symbol import COVER_MARGIN_RAD, every_configuration, reference_cover
+    from rcopt.trial import trial_setup
+
+    setup = trial_setup(_painting())
+    c = trial_cover(setup)
+    q, dq, _ = setup.reference_half
+    assert c.margin_rad == COVER_MARGIN_RAD == TASK_BOX_MARGIN_RAD
+    assert np.all(c.contains(q)) and np.all(c.contains(setup.q_r))
+    for side in (-1.0, 1.0):  # the tracking margin around every reference configuration
+        assert np.all(c.contains(q + side * np.array([0.0, 0.999 * COVER_MARGIN_RAD])))
+    between = 0.25 * setup.sample_time_s * np.max(np.abs(dq[:, 1]))
+    assert c.theta2_min_rad == pytest.approx(q[:, 1].min() - COVER_MARGIN_RAD - between,
+                                             abs=1e-14)
+    assert c.theta2_max_rad == pytest.approx(q[:, 1].max() + COVER_MARGIN_RAD + between,
+                                             abs=1e-14)
+    cos = np.cos(np.linspace(c.theta2_min_rad, c.theta2_max_rad, 100_001))
+    assert c.cos_range[0] <= cos.min() <= c.cos_range[0] + 1e-9
+    assert c.cos_range[1] - 1e-9 <= cos.max() <= c.cos_range[1]
+    assert not np.any(c.contains(np.array([[0.0, 0.0], [1.0, c.theta2_min_rad - 0.05],
+                                           [1.0, c.theta2_max_rad + 0.05]])))
+    assert every_configuration().cos_range == (-1.0, 1.0)
+    with pytest.raises(InputError, match="q_r has shape"):
+        reference_cover(q[:, :1], dq[:, :1], 1e-3)
+
+
+def test_a_gradient_step_refused_at_every_configuration_is_proven_on_the_trials_cover():
+    """phi = 1.5 on a plant 0.6 x the model (it converges in simulation, docs/learning.md):
+    over every configuration the frozen model's own gain reaches 2.86 (at cos theta2 = 1,
+    never visited) and the condition is refused; over the trial's cover its gain is at most
+    1.89 and the condition is proven. Independently, the coupled 2 x 2 frozen symbol is a
+    W-norm contraction at configurations across the cover, and at cos theta2 = 1 the frozen
+    model's own symbol grows: the configuration-wide extreme is what refused it."""
+    from rcopt.law_comparison import plant_condition
+    from rcopt.learning import operator_norm
+    from rcopt.learning.plant_symbol import STATUS
+    from rcopt.plant_ilc import inertia_matrices
+    from rcopt.simulation import learning_law
+    from rcopt.trial import trial_setup
+
+    spec = _painting(step_fraction=1.5, plant_scale=0.6)
+    setup = trial_setup(spec)
+    law = learning_law(setup, "gradient", backend="vm")
+    # the law's beta = phi / ||G||^2 from the power method (as GradientILC.jacobian_norm, to
+    # 1 % instead of 0.1 %: the gains below are 6 % and 43 % from 2)
+    tm, pt, u0 = law.trial_map, law.point(None), np.zeros((setup.n_steps + 1, 2))
+    x = tm.states(pt, u0)
+    est = operator_norm(lambda v: tm.jvp_at_states(pt, u0, x, v), lambda w: tm.vjp(pt, u0, w),
+                        u0.shape, iterations=30, rtol=1e-2, seed=law.seed)
+    beta = 1.5 / est.norm**2
+    every = plant_condition(law, setup, step_size=beta, configurations="every")
+    trial = plant_condition(law, setup, step_size=beta)
+    assert every.status == trial.status == STATUS
+    assert not every.holds and "gain reaches 2" in every.reason
+    assert trial.holds and trial.value < trial.limit == 1.0 - 1e-3
+    assert trial.details.kappa < 2.0 < every.details.kappa
+    cover = trial.details.configurations
+    assert "first trial (u_l = 0) (largest theta2 error" in cover.label
+    assert "model's trial the law linearises around" in cover.label
+    assert cover.describe() in trial.reason
+    r, p = spec.robot, spec.plant.resolved(spec.robot)
+    M0, M1 = inertia_matrices(r.masses, r.lengths, r.com or r.lengths, r.inertias)
+    P0, P1 = inertia_matrices(p["masses"], p["lengths"], p["com"], p["inertias"])
+    w = np.concatenate([np.geomspace(0.05, np.pi / 1e-3, 150), [0.0]])
+    for c in np.linspace(*cover.cos_range, 4):
+        _, _, sym = _frozen_joint_symbol("gradient", M0 + c * M1, P0 + c * P1, beta, w)
+        assert max(np.linalg.norm(Wl, 2) for Wl, _, _ in sym) <= 1.0 + 1e-9, c
+    _, _, sym = _frozen_joint_symbol("gradient", M0 + M1, M0 + M1, beta, w)
+    assert max(np.linalg.norm(Wl, 2) for Wl, _, _ in sym) > 1.5
+
+
+def test_a_norm_optimal_plant_refused_at_every_configuration_is_proven_on_the_trials_cover():
+    """The norm-optimal law had the same weakness through the rho range: a plant whose first
+    link is 0.3 x the model's (mass and inertia) has rho up to 2.23 at cos theta2 = 1, never
+    visited, and is refused over every configuration (g = 1); over the trial's cover rho is at
+    most 2.08 (dense sampling of the cover agrees) and the condition is proven (the
+    simulator converges, docs/learning.md)."""
+    import dataclasses
+
+    from scipy.linalg import eigh
+
+    from rcopt.law_comparison import trial_cover
+    from rcopt.learning.plant_symbol import STATUS, plant_symbol_condition, relative_symbol
+    from rcopt.plant_ilc import inertia_matrices
+    from rcopt.trial import trial_setup
+
+    spec = _painting("norm-optimal", relaxation_final=1.0)
+    r = spec.robot
+    spec = dataclasses.replace(spec, plant=dataclasses.replace(
+        spec.plant, masses=(0.3 * r.masses[0], r.masses[1]),
+        inertias=(0.3 * r.inertias[0], r.inertias[1])))
+    cover = trial_cover(trial_setup(spec))
+    opts = {"q_e": [1.0, 1.0], "r": [1e-12, 1e-12], "s": [0.0, 0.0], "relaxation": [1.0]}
+    trial = plant_symbol_condition(spec, "norm-optimal", configurations=cover, **opts)
+    assert trial.status == STATUS and trial.holds and trial.value < 1.0 - 1e-3
+    rr = trial.details.rho_range
+    assert rr.cos_range == cover.cos_range
+    p = spec.plant.resolved(r)
+    M0, M1 = inertia_matrices(r.masses, r.lengths, r.com or r.lengths, r.inertias)
+    P0, P1 = inertia_matrices(p["masses"], p["lengths"], p["com"], p["inertias"])
+    rho = np.array([eigh(M0 + c * M1, P0 + c * P1, eigvals_only=True)
+                    for c in np.linspace(*cover.cos_range, 401)])
+    assert rr.rho_min - 1e-12 <= rho.min() <= rr.rho_min + 1e-12  # exact to rounding
+    assert rr.rho_max - 1e-12 <= rho.max() <= rr.rho_max + 1e-12
+    # at cos theta2 = 1 (outside the cover) the sampled symbol exceeds 1: no bound over every
+    # configuration can hold (plant_symbol_condition without the cover refuses, 6.63)
+    outside = float(eigh(M0 + M1, P0 + P1, eigvals_only=True).max())
+    assert outside > rr.rho_max + 0.1
+    lam = float(np.linalg.eigvalsh(M0 + M1)[0])
+    w = np.geomspace(1.0, np.pi / 1e-3, 2000)
+    sigma = relative_symbol(w, outside, kappa_scale=1.0, kappa_floor=1e-12 * lam**2, **LOOP)
+    assert sigma.max() > 1.0
+
+
+def test_a_first_trial_that_leaves_the_cover_falls_back_to_every_configuration():
+    """A plant 20 x the model tracks so badly that its first trial leaves the reference's
+    cover: the condition is then proven over every configuration, and says why."""
+    from rcopt.law_comparison import _first_trial_in, trial_cover
+    from rcopt.trial import trial_setup
+
+    setup = trial_setup(_painting(plant_scale=20.0))
+    c = _first_trial_in(trial_cover(setup), setup)
+    assert c.cos_range == (-1.0, 1.0) and c.margin_rad == 0.0
+    assert "first trial (u_l = 0) leaves the trial's cover" in c.label
 
 
 @pytest.mark.slow
@@ -561,6 +716,53 @@ def test_the_simulator_follows_the_plant_symbol_verdict():
             assert 1.0 < predicted and measured == pytest.approx(predicted, rel=0.05)
 
 
+@pytest.mark.slow
+def test_the_simulator_follows_the_verdict_on_the_trials_cover():
+    """Gradient phi = 1.5 on a plant 0.6 x the model, proven on the trial's cover (refused
+    over every configuration): the simulator converges without a rise and its first and last
+    trials stay in the cover. A plant 20 x the model (its first trial leaves the cover: every
+    configuration is proven instead) is refused, and the simulator diverges. The norm-optimal
+    case refused before and proven now converges."""
+    from rcopt.errors import DivergenceError
+    from rcopt.law_comparison import plant_condition, trial_cover
+    from rcopt.simulation import learning_law, simulate
+    from rcopt.trial import trial_setup
+
+    for phi, scale in ((1.5, 0.6), (1.0, 20.0)):
+        spec = _painting(step_fraction=phi, plant_scale=scale)
+        setup = trial_setup(spec)
+        law = learning_law(setup, "gradient")
+        cond = plant_condition(law, setup)
+        try:
+            sim = simulate(spec, setup=setup, iterations=40, progress=False, law=law)
+            rms, diverged = sim.rms_rad, False
+        except DivergenceError as err:
+            sim, rms, diverged = None, err.result.rms_rad, True  # type: ignore[attr-defined]
+        if scale == 0.6:
+            assert cond.holds and cond.details.configurations.cos_range != (-1.0, 1.0)
+            assert not diverged and np.all(np.diff(rms) < 0) and rms[-1] < 0.5 * rms[0]
+            cover = trial_cover(setup)
+            assert np.all(cover.contains(sim.first.q)) and np.all(cover.contains(sim.last.q))
+        else:
+            assert not cond.holds and cond.details.configurations.cos_range == (-1.0, 1.0)
+            assert diverged or rms[-1] > 10.0 * rms.min()
+    # the norm-optimal law with g = 1 on a plant whose first link is 0.3 x the model's:
+    # refused over every configuration, proven on the trial's cover; it converges
+    import dataclasses
+
+    spec = _painting("norm-optimal", relaxation_final=1.0)
+    r = spec.robot
+    spec = dataclasses.replace(spec, plant=dataclasses.replace(
+        spec.plant, masses=(0.3 * r.masses[0], r.masses[1]),
+        inertias=(0.3 * r.inertias[0], r.inertias[1])))
+    setup = trial_setup(spec)
+    law = learning_law(setup, "norm-optimal")
+    assert plant_condition(law, setup).holds
+    assert not plant_condition(law, setup, configurations="every").holds
+    rms = simulate(spec, setup=setup, iterations=40, progress=False, law=law).rms_rad
+    assert np.all(np.diff(rms) < 0) and rms[-1] < 1e-3 * rms[0]
+
+
 def test_plant_condition_keeps_the_lanczos_estimate_as_a_method():
     """``method="lanczos"`` is the matrix-free estimate at the trial's size (status
     "estimated"); the default is the proven long-horizon symbol (same law, same setup)."""
@@ -581,3 +783,48 @@ def test_plant_condition_keeps_the_lanczos_estimate_as_a_method():
     assert sym.status == "proven (long-horizon symbol)" and sym.holds
     with pytest.raises(InputError, match="method"):
         plant_condition(law, setup, method="svd")
+
+
+@pytest.mark.slow
+def test_verify_checks_a_gradient_step_of_one_and_a_half_on_the_plant_it_converges_on():
+    """painting with the gradient law, phi = 1.5 and a plant 0.6 x the model (200 trials
+    without a rise, docs/learning.md): every condition rcopt verify checks holds, the model's
+    step bound (estimated, 100 power iterations: Kuczynski-Wozniakowski factor 1.12; 1.49
+    after 30 would put it at 2.24 > 2) and the plant's (proven on the trial's cover)."""
+    from rcopt.law_comparison import MODEL_CHECK_ITERATIONS, law_conditions
+    from rcopt.learning import power_method_upper_factor
+    from rcopt.trial import trial_setup
+
+    spec = _painting(step_fraction=1.5, plant_scale=0.6)
+    setup = trial_setup(spec)
+    cond = law_conditions(spec, setup=setup)
+    model, plant = cond.conditions
+    assert model.status == "estimated" and model.holds and model.value < 2.0
+    assert plant.status == "proven (long-horizon symbol)" and plant.holds
+    assert cond.holds
+    m = 2 * (setup.n_steps + 1)
+    assert 1.5 * power_method_upper_factor(m, 29, 1e-3) > 2.0  # 30 iterations: refused
+    assert 1.5 * power_method_upper_factor(m, MODEL_CHECK_ITERATIONS - 1, 1e-3) < 2.0
+
+
+def test_the_cover_contains_a_configuration_with_its_radius_exactly():
+    """ConfigurationCover.contains with a radius: every theta2 within it must be covered
+    (the exact range of cos over the interval), including where cos has its extremum
+    inside the interval; against dense sampling."""
+    from rcopt.learning.plant_symbol import ConfigurationCover
+
+    c = ConfigurationCover(theta2_min_rad=-0.5, theta2_max_rad=0.3, cos_range=(0.877, 0.99),
+                           margin_rad=0.0, label="test")
+    rng = np.random.default_rng(7)
+    th = np.concatenate([rng.uniform(-1.0, 1.0, 400), [0.0, 0.05, -0.2]])
+    q = np.stack([np.zeros_like(th), th], axis=1)
+    for r in (0.0, 0.02, 0.2):
+        got = c.contains(q, r)
+        dense = np.cos(th[:, None] + np.linspace(-r, r, 2001)[None])
+        want = (dense.min(axis=1) >= 0.877 - 1e-12) & (dense.max(axis=1) <= 0.99 + 1e-12)
+        np.testing.assert_array_equal(got, want)
+    # both ends of [-0.2, 0.2] are covered, its inside is not: cos reaches 1 at theta2 = 0
+    assert c.contains(np.array([[0.0, -0.2], [0.0, 0.2]])).all()
+    assert not c.contains(np.array([0.0, 0.0]), 0.2)
+    with pytest.raises(InputError, match="radius_rad"):
+        c.contains(q, -1.0)
