@@ -376,8 +376,8 @@ def test_search_flags_reach_the_settings_and_bad_ones_name_the_flag(tmp_path, ca
     code = main(["sweep", "--task", str(path), "--samples", "4", "--search-rounds", "-2",
                  "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and err == ["rcopt sweep: error: --search-rounds = -2; expected a number "
-                                 ">= 0."], err
+    assert code == 2 and err == ["rcopt sweep: error: --search-rounds = -2; expected a whole "
+                                 "number >= 0."], err
     assert not (tmp_path / "o").exists()
     seen = {}
 
