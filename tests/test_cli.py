@@ -227,6 +227,22 @@ def test_simulate_has_force_and_replaces_only_its_own_folder(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sim", "three.toml"]
 
 
+@pytest.mark.parametrize("iterations", [1, 2])
+def test_simulate_prints_each_trial_it_ran_once(tmp_path, capsys, iterations):
+    """One trial: one RMS line, no 'trial 1' twice and no last/first ratio of a trial with
+    itself; two trials: the first and the last, with their ratio."""
+    task = tmp_path / "three.toml"
+    task.write_text(THREE_LINKS)
+    args = ["simulate", "--task", str(task), "--no-progress", "--iterations", str(iterations)]
+    assert cli.main(args) == 0
+    out = capsys.readouterr().out.splitlines()
+    rms = [line for line in out if line.startswith("RMS error trial")]
+    assert [line.split(":")[0] for line in rms] == [
+        f"RMS error trial {i}" for i in dict.fromkeys([1, iterations])]
+    assert any("ratio" in line for line in rms) is (iterations > 1)
+    assert out[0].startswith(f"task three_link: {iterations} trial{'s' * (iterations > 1)} of ")
+
+
 # --------------------------------------------------------------------------------------------
 # Exit codes agree with the verdict
 # --------------------------------------------------------------------------------------------
@@ -606,6 +622,11 @@ SWEEP_WORK = (*HEAVY, "rcopt.sweep.run_sweep")
      "rcopt sweep: error: --workers = 0; expected a whole number >= 1."),
     (["sweep", "--task", "painting_sweep", "--samples", "2", "--iterations", "0", "--out", "OUT"],
      "rcopt sweep: error: --iterations = 0; expected a whole number >= 1."),
+    # as the other counts (they said "expected a positive number", "a number >= 0")
+    (["sweep", "--task", "painting_sweep", "--samples", "0", "--out", "OUT"],
+     "rcopt sweep: error: --samples = 0; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--search-starts", "-1", "--out",
+      "OUT"], "rcopt sweep: error: --search-starts = -1; expected a whole number >= 0."),
     (["design", "--task", "painting", "--methods", "cubic,quintc", "--out", "OUT"],
      "rcopt design: error: --methods = 'cubic,quintc': 'quintc' is not a spline method; expected "
      "a comma-separated list of distinct spline methods from cubic, improved, quintic, "
