@@ -251,6 +251,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print(result.summary())
     if args.out is not None:
         print(f"wrote {write_simulation(result, args.out, force=args.force)}")
+    # the same verdict as rcopt design's (pipeline.MethodResult.verdict): exit 1 when the last
+    # trial's RMS error is above [ilc].converged_ratio of the first's
+    limit = spec.ilc.converged_ratio
+    ratio = float(result.rms_rad[-1] / result.rms_rad[0]) if result.n_trials > 1 else None
+    if ratio is not None and not ratio <= limit:
+        print(f"rcopt simulate: learning NOT converged: {spec.source}: last / first trial's "
+              f"RMS error = {ratio:.3g} after {result.n_trials} trials; [ilc].converged_ratio "
+              f"= {limit:g} is the goal (more --iterations, or the learning gains)",
+              file=sys.stderr)
+        return 1
     return 0
 
 
@@ -424,6 +434,7 @@ def _design_with(args: argparse.Namespace, worker: Worker) -> int:
         progress=lambda event: stage(event.line()),
         worker=worker,
         while_certifying=draw,
+        **({"heartbeat_s": None} if args.quiet else {}),
     )
     t0 = time.perf_counter()
     if not figures:

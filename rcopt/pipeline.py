@@ -55,7 +55,13 @@ from rcopt.problem import PLACEMENTS, SPLINE_METHODS, ProblemSpec
 from rcopt.robot import RobotModel
 from rcopt.simulation import SimulationResult, simulate
 from rcopt.splines import Trajectory, TrajectoryMetrics, trajectory_metrics
-from rcopt.trajectory import DesignObjective, ReferenceDesign, SolverStats, design_reference
+from rcopt.trajectory import (
+    HEARTBEAT_S,
+    DesignObjective,
+    ReferenceDesign,
+    SolverStats,
+    design_reference,
+)
 from rcopt.trial import TrialSetup, trial_setup
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -689,7 +695,7 @@ URDF_FALLBACK_STATUSES = (
 
 
 def _design_reference(
-    spec: ProblemSpec, method: str, placement: str
+    spec: ProblemSpec, method: str, placement: str, heartbeat_s: float | None = HEARTBEAT_S
 ) -> tuple[ReferenceDesign, str]:
     """The reference of one method, and why the design NLP's was not used where it exists.
 
@@ -706,9 +712,11 @@ def _design_reference(
         return design_reference(spec, None if method == "rest_to_rest" else method,
                                 placement=placement, solve=False), ""
     if not spec.robot.is_urdf:
-        return design_reference(spec, method, placement=placement), ""
+        return design_reference(spec, method, placement=placement,
+                                heartbeat_s=heartbeat_s), ""
     try:
-        return design_reference(spec, method, placement=placement), ""
+        return design_reference(spec, method, placement=placement,
+                                heartbeat_s=heartbeat_s), ""
     except SolverError as err:
         if err.status not in URDF_FALLBACK_STATUSES:
             raise
@@ -849,6 +857,7 @@ def design(
     laws: Sequence[str] | None = None,
     worker: Worker | None = None,
     while_certifying: Callable[[DesignResult], object] | None = None,
+    heartbeat_s: float | None = HEARTBEAT_S,
 ) -> DesignResult:
     """Run the whole design of a problem: references, trials, certificate and C package.
 
@@ -908,6 +917,10 @@ def design(
         still be computed, with the result so far: a :class:`DesignResult` whose
         ``stability`` is None and whose ``stability_note`` says it is being computed
         (``rcopt design`` draws the report's figures then). Not called without a worker.
+    heartbeat_s : float or None
+        During a reference design NLP's IPOPT solve longer than this, one progress line on
+        stderr every ``heartbeat_s`` seconds (:func:`rcopt.trajectory.design_reference`);
+        None: silent (``rcopt design --quiet``).
 
     Returns
     -------
@@ -993,7 +1006,7 @@ def design(
         stage_s: dict[str, float] = {}
         emit("reference", method, "start")
         t0 = time.perf_counter()
-        ref, note = _design_reference(spec, method, placement)
+        ref, note = _design_reference(spec, method, placement, heartbeat_s)
         stage_s["reference"] = time.perf_counter() - t0
         emit("reference", method, "done", stage_s["reference"], _describe_design(ref, note))
         placements: dict[str, PlacementOutcome] = {}

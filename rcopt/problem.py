@@ -623,7 +623,8 @@ class IlcSpec:
     converged_ratio: float = _f(
         "float+",
         "-",
-        "The learning counts as converged (rcopt design's verdict and exit code) when the last "
+        "The learning counts as converged (rcopt design's and simulate's verdict and exit code) "
+        "when the last "
         "trial's RMS error is at most this fraction of the first trial's; below 1.",
         0.1,
     )

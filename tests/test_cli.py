@@ -217,12 +217,13 @@ def test_simulate_has_force_and_replaces_only_its_own_folder(tmp_path, capsys):
     task.write_text(THREE_LINKS)
     out = tmp_path / "sim"
     args = ["simulate", "--task", str(task), "--no-progress", "--out", str(out)]
-    assert cli.main(args) == 0
+    # two trials do not reach [ilc].converged_ratio (exit 1); the outputs are written all the same
+    assert cli.main(args) == 1
     first = json.loads((out / "metrics.json").read_text())["rms_rad"]
     assert (out / MARKER).is_file()
     assert cli.main(args) == 2
     assert "Use --force" in capsys.readouterr().err
-    assert cli.main([*args, "--force"]) == 0
+    assert cli.main([*args, "--force"]) == 1
     assert json.loads((out / "metrics.json").read_text())["rms_rad"] == first  # the same run
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sim", "three.toml"]
 
@@ -234,8 +235,13 @@ def test_simulate_prints_each_trial_it_ran_once(tmp_path, capsys, iterations):
     task = tmp_path / "three.toml"
     task.write_text(THREE_LINKS)
     args = ["simulate", "--task", str(task), "--no-progress", "--iterations", str(iterations)]
-    assert cli.main(args) == 0
-    out = capsys.readouterr().out.splitlines()
+    # exit 1 as rcopt design's verdict when the last trial is above [ilc].converged_ratio of the
+    # first (1.55 here); one trial is not judged
+    assert cli.main(args) == (0 if iterations == 1 else 1)
+    captured = capsys.readouterr()
+    assert ("learning NOT converged" in captured.err) is (iterations > 1)
+    assert ("[ilc].converged_ratio = 0.1" in captured.err) is (iterations > 1)
+    out = captured.out.splitlines()
     rms = [line for line in out if line.startswith("RMS error trial")]
     assert [line.split(":")[0] for line in rms] == [
         f"RMS error trial {i}" for i in dict.fromkeys([1, iterations])]
@@ -269,11 +275,12 @@ def test_design_exit_code_agrees_with_the_verdict(converged, certified, code, tm
     import rcopt.pipeline
     import rcopt.report
 
-    calls = []
+    calls, heartbeats = [], []
 
     def fake_design(spec, *, progress, **kwargs):
         progress(rcopt.pipeline.StageEvent(stage="model", method=None, state="start"))
         calls.append(spec.task.name)
+        heartbeats.append(kwargs.get("heartbeat_s", "default"))
         return _FakeDesign(converged, certified)
 
     monkeypatch.setattr(rcopt.pipeline, "design", fake_design)
@@ -288,6 +295,8 @@ def test_design_exit_code_agrees_with_the_verdict(converged, certified, code, tm
     assert cli.main(["design", "--task", "painting", "--out", str(out), "--quiet"]) == code
     captured = capsys.readouterr()
     assert captured.err == "" and captured.out.strip().splitlines()[-1] == str(out)
+    # --quiet silences the IPOPT heartbeat too (rcopt.trajectory.design_reference)
+    assert heartbeats == ["default", None]
 
 
 # --------------------------------------------------------------------------------------------

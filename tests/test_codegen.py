@@ -238,8 +238,10 @@ def test_continuous_check_prints_the_rms_of_rcopt_simulate(spec, package, exampl
 
 
 def test_cli_simulate_prints_the_same_rms(package, example, capsys):
+    # 3 trials do not reach [ilc].converged_ratio (last / first 0.227): exit 1, the RMS lines
+    # printed all the same
     assert main(["simulate", "--task", str(PAINTING), "--iterations", str(ITERATIONS),
-                 "--no-progress"]) == 0
+                 "--no-progress"]) == 1
     printed = re.search(rf"RMS error trial {ITERATIONS}: (\S+) rad", capsys.readouterr().out)
     rms_cont = cg.run_example(example, continuous=True)[0]
     assert float(printed.group(1)) == pytest.approx(rms_cont, rel=5e-4)  # printed to 4 digits

@@ -524,10 +524,13 @@ def test_cli_simulate_writes_outputs(tmp_path, capsys):
 
     task = _variant_toml(tmp_path, "ok")
     out = tmp_path / "run"
-    assert main(["simulate", "--task", str(task), "--iterations", "3", "--out", str(out)]) == 0
+    code = main(["simulate", "--task", str(task), "--iterations", "3", "--out", str(out)])
     text = capsys.readouterr().out
     assert "RMS error trial 3" in text and f"wrote {out}" in text
-    assert json.loads((out / "metrics.json").read_text())["n_trials"] == 3
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["n_trials"] == 3
+    # exit 1 (written all the same) when the last trial is above [ilc].converged_ratio x first
+    assert code == (0 if metrics["rms_rad"][-1] <= 0.1 * metrics["rms_rad"][0] else 1)
     assert (out / "last_trial.csv").exists()
     # a second run into the same folder is refused and changes nothing
     before = {p.name: p.read_bytes() for p in out.iterdir()}
@@ -542,7 +545,8 @@ def test_cli_diverging_gain_exits_2_and_loses_nothing(tmp_path, capsys):
     ok = _variant_toml(tmp_path, "ok")
     bad = _variant_toml(tmp_path, "bad", kd="5000.0")
     first = tmp_path / "first"
-    assert main(["simulate", "--task", str(ok), "--iterations", "2", "--out", str(first)]) == 0
+    assert main(["simulate", "--task", str(ok), "--iterations", "2", "--out", str(first)]) in (
+        0, 1)  # 0 converged, 1 not yet: written either way (the verdict: the test above)
     capsys.readouterr()
     saved = {p.name: p.read_bytes() for p in first.iterdir()}
     second = tmp_path / "second"
