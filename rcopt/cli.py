@@ -151,7 +151,8 @@ def _require_scope(spec: ProblemSpec, scope: str) -> None:
 
 def _out_message(err: OutputExistsError) -> str:
     """The library's message with the flag it came from and the flag that would help."""
-    message = f"--out {err}"
+    text = str(err)
+    message = text if text.startswith("--out ") else f"--out {text}"  # rcopt.sweep's name it
     if err.reason == "not_empty":
         message += " Use --force to replace a folder rcopt wrote."
     return message

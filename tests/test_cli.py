@@ -728,3 +728,15 @@ def test_readme_command_table_shows_every_flag():
         if flags - shown:
             missing[name] = sorted(flags - shown)
     assert not missing, missing
+
+
+def test_out_message_names_the_flag_once():
+    """A library message that already names --out (rcopt.sweep's study folder) is not prefixed
+    again ('--out --out runs/x: holds another study', new-user trial); one that does not is."""
+    from rcopt.errors import OutputExistsError
+
+    study = OutputExistsError("--out runs/x: holds another study (differs in trials); ...")
+    assert cli._out_message(study).startswith("--out runs/x: holds another study")
+    plain = OutputExistsError("runs/y: exists and is not empty.", reason="not_empty")
+    assert cli._out_message(plain) == ("--out runs/y: exists and is not empty. Use --force to "
+                                       "replace a folder rcopt wrote.")
