@@ -18,6 +18,7 @@ Every writer of results (:func:`rcopt.simulation.write_simulation`,
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
@@ -124,8 +125,10 @@ def check_output_dir(out_dir: str | Path, *, force: bool = False) -> Path:
         raise _refuse(
             out,
             "unwritable",
-            f"cannot be created: {base} is not writable ({err.strerror}); expected a folder "
-            "under a writable parent.",
+            (f"cannot be created: {base} is not writable ({err.strerror})"
+             if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS) else
+             f"cannot be created: no folder can be made in {base} ({err.strerror})")
+            + "; expected a folder under a writable parent.",
         ) from err
     return out
 

@@ -185,3 +185,17 @@ def test_a_signal_while_writing_leaves_no_temporary_folder(tmp_path, sig):
     proc.send_signal(sig)
     assert proc.wait(timeout=30) == 128 + sig
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_parent_where_no_folder_can_be_made_is_not_called_unwritable(tmp_path):
+    """/proc takes no new folders with ENOENT, not a permission error: the message says that no
+    folder can be made there, not '/proc is not writable (No such file or directory)'."""
+    target = Path("/proc") / "rcopt-out"
+    if not Path("/proc/self").exists():
+        pytest.skip("no /proc here")
+    with pytest.raises(OutputExistsError) as info:
+        check_output_dir(target)
+    assert info.value.reason == "unwritable"
+    text = str(info.value)
+    assert "no folder can be made in /proc" in text or "/proc is not writable" in text
+    assert "not writable (No such file or directory)" not in text
