@@ -26,7 +26,9 @@ Refused, with one line naming the point (an :class:`rcopt.errors.InputError`, ex
 the CLI):
 
 - an unreachable point (no configuration within the joint limits has the pose; the message gives
-  how close the arm gets, from a second, least-squares NLP),
+  how close the arm gets, from a second, least-squares NLP). Where the first NLP stops at a local
+  infeasibility, the point is solved again from that closest configuration, which Gauss-Newton
+  steps first take onto the pose when it is reachable,
 - a singular point, where the smallest singular value of the 6 x n tool Jacobian is below a
   threshold (``[path].min_singular_value``),
 - a branch change between consecutive points: a joint step larger than the linearisation bound
@@ -245,10 +247,39 @@ class PoseIk:
         p_d, R_d, q_prev = _pose_args(self.n, p_d, R_d, q_prev)
         par = np.concatenate([p_d, R_d.ravel(order="F"), q_prev, [0.01]])
         sol = self._closest(x0=q_prev, p=par, lbx=self.lower, ubx=self.upper)
-        q = np.asarray(sol["x"], dtype=float).ravel()
-        pos = np.asarray(self.arm.tip(q), dtype=float).ravel()
-        R = np.asarray(self.arm.tip_rotation(q), dtype=float)
-        return q, float(np.linalg.norm(pos - p_d)), rotation_angle(R, R_d)
+        q_ls = np.asarray(sol["x"], dtype=float).ravel()
+        # The least squares is weighted and pulled towards q_prev, so for a reachable pose it
+        # stops micrometres or microradians short of it: Gauss-Newton steps close the gap.
+        # Their result is kept only where it reaches the pose (1e-12 m and rad); otherwise the
+        # least-squares configuration is the closest in its own metric.
+        q_gn = self._gauss_newton(q_ls, p_d, R_d)
+        out = []
+        for q in (q_gn, q_ls):
+            pos = np.asarray(self.arm.tip(q), dtype=float).ravel()
+            R = np.asarray(self.arm.tip_rotation(q), dtype=float)
+            out.append((q, float(np.linalg.norm(pos - p_d)), rotation_angle(R, R_d)))
+        return out[0] if out[0][1] <= 1e-12 and out[0][2] <= 1e-12 else out[1]
+
+    def _gauss_newton(
+        self, q: np.ndarray, p_d: np.ndarray, R_d: np.ndarray, steps: int = 20
+    ) -> np.ndarray:
+        """Minimum-norm Gauss-Newton steps on the pose residual, kept inside the limits.
+
+        Quadratic convergence where the Jacobian has full row rank; the steps stop where the
+        residual stops falling, and the configuration with the smallest residual is returned.
+        """
+        best, best_r = q, np.inf
+        for _ in range(steps):
+            c, J = (np.asarray(v, dtype=float) for v in self._residual(q, p_d, R_d))
+            r = float(np.linalg.norm(c))
+            if r >= best_r:
+                break
+            best, best_r = q, r
+            if r < 1e-15:
+                break
+            step = np.linalg.lstsq(J, -c.ravel(), rcond=1e-10)[0]
+            q = np.clip(q + step, self.lower, self.upper)
+        return best
 
     def solve(
         self,
@@ -317,16 +348,21 @@ class PoseIk:
             q, perr, rerr = self._solve_one(par, q_prev, P[k], Rs[k], status)
             if perr > position_tol_m or rerr > orientation_tol_rad:
                 # IPOPT can stop at a local infeasibility from a start far from the pose:
-                # start again from the closest configuration when that one reaches the pose.
+                # start again from the closest configuration (least squares, then Gauss-Newton
+                # steps to the pose itself where it is reachable).
                 q_ls, dist, ang = self.closest(P[k], Rs[k], q_prev)
-                if dist < 1e-6 and ang < 1e-6:
-                    q, perr, rerr = self._solve_one(par, q_ls, P[k], Rs[k], status)
+                reached = dist <= position_tol_m and ang <= orientation_tol_rad
+                q, perr, rerr = self._solve_one(par, q_ls, P[k], Rs[k], status)
+                if (perr > position_tol_m or rerr > orientation_tol_rad) and reached:
+                    # The re-solve left the pose that the closest configuration reaches.
+                    q, perr, rerr = q_ls, dist, ang
                 if perr > position_tol_m or rerr > orientation_tol_rad:
                     raise InputError(
                         f"{names[k]}: not reachable by the arm within its joint limits with the "
                         f"tool orientation asked (IPOPT: {status[-1]}; the closest pose is "
                         f"{dist:.3g} m and {ang:.3g} rad away); expected a pose in the arm's "
-                        "workspace."
+                        f"workspace, within {position_tol_m:g} m and {orientation_tol_rad:g} "
+                        "rad."
                     )
             pos_err[k], rot_err[k] = perr, rerr
             J = np.asarray(self.arm.tool_jacobian(q), dtype=float)
