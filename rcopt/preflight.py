@@ -10,7 +10,8 @@ valid is never refused later for a reason known at load time.
 Each check runs the same code the command runs (the inverse kinematics and interpolation of the
 reference without the NLP, the certificate's joint count, the generated controller's observer
 step, the design's check of its velocity and acceleration limits before IPOPT), so the two cannot
-drift apart.
+drift apart. One check is preflight's own: the torque limit against the potential energy the
+path must gain (:func:`_torque_energy`, a necessary condition from the power balance).
 """
 
 from __future__ import annotations
@@ -100,6 +101,88 @@ def _design_limits(spec: ProblemSpec) -> str | None:
     return None
 
 
+def _torque_energy(spec: ProblemSpec) -> str | None:
+    r"""A necessary condition of ``[design.limits].torque_Nm``: the torque can lift the arm.
+
+    For the nominal model's inverse dynamics :math:`\tau = M\ddot q + C\dot q + g + f(\dot q)`
+    (the torque the design bounds), the power balance gives
+    :math:`\int_{t_a}^{t_b} \dot q^\top\tau\,dt = \Delta T + \Delta V + \int \dot q^\top f\,dt`,
+    friction dissipates (:math:`\dot q^\top f \ge 0`), and from a rest at :math:`t_a`,
+    :math:`\Delta T = T(t_b) \ge 0`. With :math:`|\tau_j| \le \tau_{\max,j}` and
+    :math:`|\dot q_j| \le v_{\max,j}`,
+
+    .. math::
+
+        \sum_j \tau_{\max,j} v_{\max,j}\,(t_b - t_a) \;\ge\; V(q(t_b)) - V(q(t_a))
+
+    for every rest :math:`t_a` (start, end, dwell ends) and every later instant the path fixes
+    (those and, with ``waypoint_tolerance_m = 0``, the process waypoints), at the joint values
+    the design starts from (the branch it keeps, as the velocity check uses); with
+    ``[design].free_duration`` the durations may grow by ``time_scale_bounds[1]``. Needs
+    velocity limits (otherwise the mean speed is not bounded) and a torque limit.
+    """
+    lim = spec.design.limits
+    if spec.path is None or lim.torque_Nm is None or lim.velocity_rad_s is None:
+        return None
+    import numpy as np
+
+    from rcopt.arms import model_arm
+    from rcopt.path import ik_two_link
+    from rcopt.trajectory import (
+        _initial_points,
+        _process_corner_times,
+        _urdf_path_ik,
+        knot_layout,
+    )
+
+    path = spec.path
+    place = "nonuniform" if spec.trajectory.placement == "optimized" else (
+        spec.trajectory.placement)
+    try:
+        layout = knot_layout(path, spec.trajectory.control_points, place)
+        _, q0 = _initial_points(spec, layout)
+        points = [(float(t), q0[i], True) for i, t in enumerate(layout.t) if layout.fixed_knot[i]]
+        if spec.design.waypoint_tolerance_m == 0:
+            tc, wc = _process_corner_times(path, skip_dwells=True)
+            if tc.size:
+                if spec.robot.is_urdf:
+                    qc = _urdf_path_ik(spec, tuple(float(t) for t in layout.t)).at_times(tc)
+                else:
+                    l1, l2 = spec.robot.lengths
+                    qc = ik_two_link(wc, l1, l2, elbow=path.elbow, label="process waypoint")
+                points += [(float(t), q, False) for t, q in zip(tc, qc, strict=True)]
+    except RcoptError:
+        return None  # an unreachable path: reported by the reference check
+    arm = model_arm(spec)
+    V = [float(arm.energy(q, np.zeros(arm.n_joints))[1]) for _, q, _ in points]
+    tau = np.broadcast_to(np.asarray(lim.torque_Nm, dtype=float), (arm.n_joints,))
+    vel = np.broadcast_to(np.asarray(lim.velocity_rad_s, dtype=float), (arm.n_joints,))
+    power = float(np.sum(tau * vel))  # W: the most power the limits allow
+    stretch = spec.design.solver.time_scale_bounds[1] if spec.design.free_duration else 1.0
+    worst = None
+    for a, (ta, _, rest) in enumerate(points):
+        if not rest:
+            continue
+        for b, (tb, _, _) in enumerate(points):
+            dt = (tb - ta) * stretch
+            if dt <= 1e-12:
+                continue
+            need = (V[b] - V[a]) / dt
+            if need > power * (1 + 1e-6) and (worst is None or need > worst[0]):
+                worst = (need, ta, tb, V[b] - V[a])
+    if worst is None:
+        return None
+    need, ta, tb, dV = worst
+    return (
+        f"{spec.source}: [design.limits].torque_Nm = {list(lim.torque_Nm)}; from rest at "
+        f"t = {ta:.4g} s to t = {tb:.4g} s (fixed by the path's waypoints, dwells and durations) "
+        f"the arm's potential energy rises by {dV:.4g} J, which needs a mean power of "
+        f"{need:.4g} W, but torque_Nm times velocity_rad_s allows at most {power:.4g} W; "
+        f"expected torque limits at least {need / power:.3g} times larger (or longer "
+        "[path].durations_s)."
+    )
+
+
 def _codegen_controller(spec: ProblemSpec) -> str | None:
     """The generated controller's own checks (the observer step's stability at h), on the
     reference ``rcopt codegen`` uses."""
@@ -155,6 +238,7 @@ _CHECKS: tuple[tuple[Callable[[ProblemSpec], str | None], tuple[str, ...], bool]
     (_codegen_controller, ("codegen",), False),
     (_design_settings, ("design",), False),
     (_design_limits, ("design",), True),
+    (_torque_energy, ("design",), True),
 )
 
 
