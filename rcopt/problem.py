@@ -1600,6 +1600,8 @@ def _read_urdf(ctx: _Ctx, robot: dict[str, Any]) -> tuple[Path, JointLimits]:
     try:
         limits = urdf_joint_limits(path, links.get("base_link"), links.get("tip_link"))
     except InputError as err:
+        if isinstance(getattr(err, "key", None), str):  # rcopt.urdf.UrdfLinkError: name the key
+            raise ctx.fail(f"[robot].{err.key}", err.value, err.expected) from err
         raise ProblemFileError(
             f"{ctx.source}: [robot].urdf = {raw!r}; expected a serial arm URDF "
             f"(with base_link / tip_link as given): {err}"

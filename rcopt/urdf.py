@@ -45,10 +45,35 @@ from rcopt.dynamics import BASE_INPUTS
 from rcopt.errors import InputError
 from rcopt.friction import JointFriction, friction_torque
 
-__all__ = ["JointLimits", "UrdfArm", "urdf_arm", "urdf_joint_limits"]
+__all__ = ["JointLimits", "UrdfArm", "UrdfLinkError", "urdf_arm", "urdf_joint_limits"]
 
 _MOVABLE = ("revolute", "continuous")
 _SNAP = 1e-14
+
+
+class UrdfLinkError(InputError):
+    """A ``base_link`` or ``tip_link`` the URDF does not have where it is needed.
+
+    The message is complete; :attr:`key`, :attr:`value` and :attr:`expected` let a problem file
+    name its own key (``[robot].tip_link``) rather than the file's.
+    """
+
+    def __init__(self, message: str, *, key: str, value: str, expected: str) -> None:
+        super().__init__(message)
+        self.key, self.value, self.expected = key, value, expected
+
+
+def _link_error(name: str, key: str, value: str, what: str, known: Sequence[str]) -> UrdfLinkError:
+    """``key = value`` is not ``what``: the links there are, and the nearest one by spelling."""
+    import difflib
+
+    close = difflib.get_close_matches(value, list(known), n=1, cutoff=0.5)
+    hint = f" (the nearest by spelling: {close[0]!r})" if close else ""
+    choice = f"one of {list(known)}{hint}" if known else "there is none"
+    return UrdfLinkError(
+        f"{name}: {key} = {value!r} is not {what}; expected {choice}.",
+        key=key, value=value, expected=f"{what}: {choice}",
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -297,10 +322,7 @@ def _parse(path: str | os.PathLike[str], base_link: str | None, tip_link: str | 
             raise InputError(f"{name}: {len(roots)} root links {roots}; expected one.")
         base_link = roots[0]
     elif base_link not in links:
-        raise InputError(
-            f"{name}: base_link = {base_link!r} is not a link of the file; expected one of "
-            f"{sorted(links)}."
-        )
+        raise _link_error(name, "base_link", base_link, f"a link of {name}", sorted(links))
 
     def movable_count(link: str) -> int:
         n = 0
@@ -331,14 +353,11 @@ def _parse(path: str | os.PathLike[str], base_link: str | None, tip_link: str | 
             )
         tip_link = tips[0]
     elif tip_link not in links:
-        raise InputError(
-            f"{name}: tip_link = {tip_link!r} is not a link of the file; expected one of "
-            f"{sorted(links)}."
-        )
+        raise _link_error(name, "tip_link", tip_link, f"a link of {name}", sorted(links))
     elif tip_link not in below:
-        raise InputError(
-            f"{name}: tip_link = {tip_link!r} does not hang below base_link = {base_link!r}; "
-            "expected a link of the base's subtree."
+        raise _link_error(
+            name, "tip_link", tip_link, f"a link below base_link = {base_link!r} in {name}",
+            sorted(lk for lk in below if lk != base_link),
         )
 
     chain_joints = []

@@ -1,0 +1,45 @@
+"""A URDF task's [robot] mistakes are reported under the key that is wrong."""
+
+from __future__ import annotations
+
+import pytest
+
+from rcopt.errors import ProblemFileError
+from rcopt.problem import load_problem, problems_dir
+
+SHIPPED = problems_dir() / "ur5_painting.toml"
+
+
+def _ur5(tmp_path, old: str, new: str):
+    text = SHIPPED.read_text()
+    assert old in text
+    urdf = (problems_dir() / "robots" / "ur5.urdf").as_posix()
+    text = text.replace('urdf = "robots/ur5.urdf"', f'urdf = "{urdf}"').replace(old, new)
+    path = tmp_path / "ur5_task.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "old, new, start, words",
+    [
+        ('tip_link = "tool0"', 'tip_link = "tool9"',
+         "[robot].tip_link = 'tool9'; expected a link of",
+         ["'tool0'", "'wrist_3_link'", "(the nearest by spelling: 'tool0')"]),
+        ('base_link = "base_link"', 'base_link = "base9"',
+         "[robot].base_link = 'base9'; expected a link of", ["'base_link'", "'tool0'"]),
+        ('base_link = "base_link"\ntip_link = "tool0"',
+         'base_link = "wrist_1_link"\ntip_link = "shoulder_link"',
+         "[robot].tip_link = 'shoulder_link'; expected a link below base_link = 'wrist_1_link'",
+         ["'wrist_2_link'", "'tool0'"]),
+    ],
+)
+def test_a_wrong_link_names_its_key_and_the_links_there_are(tmp_path, old, new, start, words):
+    path = _ur5(tmp_path, old, new)
+    with pytest.raises(ProblemFileError) as info:
+        load_problem(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: {start}"), msg
+    assert "[robot].urdf" not in msg
+    for w in words:
+        assert w in msg
