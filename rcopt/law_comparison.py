@@ -240,7 +240,8 @@ def law_table(comparison: LawComparison) -> tuple[tuple[str, ...], ...]:
         reach = tuple("-" if t is None else str(t) for t in run.trials_to_levels)
         last = f"{sim.rms_rad[-1]:.3g}" + (f" (diverged at {run.diverged_at})"
                                            if run.diverged_at else f" (trial {sim.n_trials})")
-        rows.append((name, *reach, last, f"{sim.error_floor_rad:.3g}",
+        floor = f"{sim.error_floor_rad:.3g}" + ("" if sim.floor_reached else " (still falling)")
+        rows.append((name, *reach, last, floor,
                      f"{run.update_median_s * 1e3:.3g}", f"{run.trial_mean_s * 1e3:.3g}",
                      f"{run.build_s:.3g}"))
     return tuple(rows)

@@ -631,7 +631,9 @@ def _law_sections(result: DesignResult) -> list[_Section]:
         _Paragraph((
             f"The same {cmp.iterations} trials (plant, reference, non-repeating draws) per "
             "law; trials to a level: the first trial with RMS at or below it (-: not reached); "
-            "error floor: the median RMS of the last 20 % of the trials; update: median wall "
+            "error floor: the median RMS of the last 20 % of the trials (\"still falling\" "
+            "where the RMS fell at each of those trials and by more than 10 % over them: then "
+            "it is no floor, only where the error has been); update: median wall "
             "time of one learning update between trials on this machine; trial: mean wall time "
             "of one plant trial (compiled rollout and metrics); build: compiling the "
             "law's trial map and solver (cached on disk). Every number: laws.json; "

@@ -15,7 +15,8 @@ disturbance :math:`\tau_d(t)` and optional non-repeating noise :math:`\nu_i` (he
 sample). With ``[plant.sensors]`` the feedback, the observer and the learning law use the
 measured :math:`q_m, \dot q_m` (:func:`rcopt.scenario.measured_expr`) in place of
 :math:`q, \dot q`; the errors reported are the true ones. The run's error floor is
-:func:`error_floor`. The state :math:`x = (q, \dot q, z)` is integrated by classical RK4
+:func:`error_floor` (none is claimed while the error is still falling, :func:`still_falling`).
+The state :math:`x = (q, \dot q, z)` is integrated by classical RK4
 with step h. The reference, disturbance, base motion, feedback and observer are evaluated at
 the RK4 stage times :math:`t_k, t_k + h/2, t_k + h` (a continuous-time controller); only the
 learning input :math:`u_{l,i}(t_k)` (and the noise) is held over each step.
@@ -93,6 +94,7 @@ __all__ = [
     "TrialSignals",
     "SimulationResult",
     "error_floor",
+    "still_falling",
     "learning_law",
     "simulate",
     "write_simulation",
@@ -803,6 +805,9 @@ class SimulationResult:
     """The trial at which the RMS error got within 10 % of the floor: the first with RMS
     <= 1.1 x :attr:`error_floor_rad`, 1-based (:func:`error_floor`); None when the floor is
     not finite (a run that blew up)."""
+    floor_reached: bool
+    """False when the error is still falling over the floor's trials (:func:`still_falling`):
+    the median of the last trials is then not a floor, and the summary says "not reached"."""
     first: TrialSignals
     """Signals of the first trial."""
     last: TrialSignals
@@ -847,9 +852,12 @@ class SimulationResult:
             "rms_ratio_last_first": float(self.rms_rad[-1] / self.rms_rad[0]),
             "error_floor_rad": self.error_floor_rad,
             "floor_trial": self.floor_trial,
+            "floor_reached": self.floor_reached,
             "error_floor_definition": (
                 f"median RMS error of the last {FLOOR_FRACTION:.0%} of the trials; floor_trial: "
-                f"first trial with RMS <= {1 + FLOOR_WITHIN:g} x floor"
+                f"first trial with RMS <= {1 + FLOOR_WITHIN:g} x floor; floor_reached: false "
+                "when the RMS error fell at each of those trials and by more than "
+                f"{FLOOR_WITHIN:.0%} over them (still falling)"
             ),
         }
 
@@ -864,9 +872,7 @@ class SimulationResult:
             f"RMS error trial 1:  {self.rms_rad[0]:.4g} rad ({pct_first} % of range per joint)",
             f"RMS error trial {self.n_trials}: {self.rms_rad[-1]:.4g} rad ({pct_last} % of "
             f"range per joint), ratio {self.rms_rad[-1] / self.rms_rad[0]:.3g}",
-            f"error floor {self.error_floor_rad:.4g} rad (median of the last "
-            f"{FLOOR_FRACTION:.0%} of trials), "
-            f"reached within {FLOOR_WITHIN:.0%} at trial {self.floor_trial}",
+            self._floor_line(),
             "observer error (RMS, last trial): "
             + ", ".join(f"{v:.3g}" for v in self.observer_error_rms_Nm[-1]) + " N m",
             f"wall {self.wall_s:.3g} s, {self.per_step_ns:.0f} ns per RK4 step "
@@ -875,6 +881,19 @@ class SimulationResult:
             f"learning updates: median {np.median(self.update_s) * 1e3:.3g} ms "
             f"(law build {self.law_build_s:.2g} s)"
         ] if self.law_build_s > 0 and self.update_s.size else []))
+
+
+    def _floor_line(self) -> str:
+        if self.floor_reached:
+            return (f"error floor {self.error_floor_rad:.4g} rad (median of the last "
+                    f"{FLOOR_FRACTION:.0%} of trials), "
+                    f"reached within {FLOOR_WITHIN:.0%} at trial {self.floor_trial}")
+        k = _floor_tail(self.n_trials)
+        drop = 1.0 - self.rms_rad[-1] / self.rms_rad[-k - 1]
+        fell = (f"fell by {drop:.0%} in the last trial" if k == 1 else
+                f"fell at each of the last {k} trials, by {drop:.0%} in all")
+        return (f"error floor not reached (still falling: the RMS error {fell}; median of the "
+                f"last {FLOOR_FRACTION:.0%} of trials {self.error_floor_rad:.4g} rad)")
 
 
 #: Share of the last trials whose median RMS error is the error floor.
@@ -928,13 +947,58 @@ def error_floor(
     w = check_scalar("within", within, nonnegative=True)
     if f > 1:
         raise InputError(f"fraction = {f}; expected a share of the trials in (0, 1].")
-    tail = max(1, int(np.ceil(f * e.size - 1e-9)))
+    tail = _floor_tail(e.size, f)
     floor = float(np.median(e[-tail:]))
     if not np.isfinite(floor):
         return floor, None
     inside = np.flatnonzero(e <= (1.0 + w) * floor)
     # empty only when the last trials' RMS errors are not finite (a run that blew up)
     return floor, (int(inside[0]) + 1 if inside.size else None)
+
+
+def _floor_tail(n: int, fraction: float = FLOOR_FRACTION) -> int:
+    """How many of the last trials the floor is the median of (at least one)."""
+    return max(1, int(np.ceil(fraction * n - 1e-9)))
+
+
+def still_falling(
+    rms: Any, *, fraction: float = FLOOR_FRACTION, within: float = FLOOR_WITHIN
+) -> bool:
+    r"""Whether the RMS error is still falling where :func:`error_floor` takes its median.
+
+    With :math:`k = \lceil f n \rceil` (at least 1) the floor's trials, the error is still
+    falling when it fell at each of them, :math:`e_{n-k} > e_{n-k+1} > \dots > e_n`, and by more
+    than the band over them, :math:`e_n < e_{n-k} / (1 + w)`: then the median of the last
+    trials lies above where the error is going, and no floor is claimed. A settled run
+    (whose error stays within the band, or fluctuates under noise) is not falling; a single
+    trial is not either (there is nothing to compare).
+
+    Parameters
+    ----------
+    rms : array_like, shape (n_trials,)
+        RMS error per trial, rad.
+    fraction, within : float
+        f and w of :func:`error_floor`.
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> still_falling([1.0, 0.5, 0.2, 0.105, 0.1, 0.1, 0.09, 0.1, 0.1, 0.1])
+    False
+    >>> still_falling([1.0, 0.5])  # two trials: the second halved the error
+    True
+    """
+    e = np.asarray(rms, dtype=float).ravel()
+    f = check_scalar("fraction", fraction, positive=True)
+    w = check_scalar("within", within, nonnegative=True)
+    if e.size < 2 or not np.all(np.isfinite(e)):
+        return False
+    k = min(_floor_tail(e.size, f), e.size - 1)
+    window = e[-k - 1 :]
+    return bool(np.all(np.diff(window) < 0) and window[-1] < window[0] / (1.0 + w))
 
 
 # --------------------------------------------------------------------------------------------
@@ -1248,6 +1312,7 @@ def simulate(
             observer_error_peak_Nm=_frozen(metrics["obs_peak"]),
             error_floor_rad=floor,
             floor_trial=floor_trial,
+            floor_reached=not still_falling(metrics["rms"]),
             first=first,
             last=last,
             learning=law.describe_gains(),
