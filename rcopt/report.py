@@ -510,23 +510,28 @@ def _timing_rows(result: DesignResult, report_s: float) -> tuple[tuple[str, ...]
     return tuple(rows)
 
 
-_TIMING_NOTE: _Text = (
-    "Wall time per stage, summed over the methods. The total is the whole design plus the "
-    "report (figures, CSVs and the stability folder); it exceeds the sum of the rows by the "
-    "time between the stages.",
-)
-
-
-def _timing_note(result: DesignResult) -> _Text:
+def _timing_note(result: DesignResult, report_s: float) -> _Text:
+    """What the timings table's rows add up to against its total, and why (from the numbers:
+    a background stage overlaps the others, the figures drawn meanwhile are in no row)."""
+    rows = sum(v for k, v in result.timings_s.items() if k != "total") + report_s
+    total = result.timings_s.get("total", float("nan")) + report_s
+    # the table's own rounding: rows within 0.01 s each count as equal
+    slack = 0.01 * (len(result.timings_s) + 1)
+    compare = ("more than" if rows > total + slack else
+               "less than" if rows < total - slack else "about")
     if not result.background_stages:
-        return _TIMING_NOTE
+        why = "the total also counts the time between the stages"
+    else:
+        why = (
+            "the " + " and ".join(result.background_stages) + " stage ran in a background "
+            "process beside the stages of the main process (its row is its own wall time "
+            "there, which overlaps theirs), and rcopt design draws the figures while it runs, "
+            "in no row (the report's row is the rest of the report)"
+        )
     return (
-        "Wall time per stage, summed over the methods. The "
-        + " and ".join(result.background_stages)
-        + " stage ran in a background process, beside the stages of the main process (its row "
-        "is its own wall time there), so the rows add up to more than the time it took; "
-        "rcopt design draws the figures while it runs, and the report's row is then the rest of "
-        "the report. The total is the whole design plus the report.",
+        "Wall time per stage, summed over the methods. The total is the whole design plus the "
+        f"report (figures, CSVs and the stability folder). Here the rows add up to {rows:.2f} "
+        f"s, {compare} the total of {total:.2f} s: {why}.",
     )
 
 
@@ -595,7 +600,7 @@ def _sections(
     out += [
         _Heading("Timings"),
         _Table(("stage", "seconds"), _timing_rows(result, report_s)),
-        _Paragraph(_timing_note(result), note=True),
+        _Paragraph(_timing_note(result, report_s), note=True),
         _Heading("Files"),
     ]
     files: list[_Text] = [
