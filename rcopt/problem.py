@@ -1587,11 +1587,15 @@ def _read_urdf(ctx: _Ctx, robot: dict[str, Any]) -> tuple[Path, JointLimits]:
         raise ctx.fail("[robot].urdf", raw, "the path of a URDF file, relative to the problem file")
     path = Path(raw) if Path(raw).is_absolute() else ctx.source.parent / raw
     if not path.is_file():
+        shipped = problems_dir() / raw  # a copied task: its URDF stayed beside the original
         raise ctx.fail(
             "[robot].urdf",
             raw,
             "a URDF file relative to the problem file's folder ("
-            + (f"{path} is a folder" if path.is_dir() else f"no file {path}") + ")",
+            + (f"{path} is a folder" if path.is_dir() else f"no file {path}") + "); "
+            + (f"copy {shipped} to {path} too, or give its absolute path: urdf = "
+               f'"{shipped.as_posix()}"' if not Path(raw).is_absolute() and shipped.is_file()
+               else "give an absolute path, or copy the URDF beside the problem file"),
         )
     links = {}
     for key in ("base_link", "tip_link"):

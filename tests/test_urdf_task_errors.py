@@ -43,3 +43,23 @@ def test_a_wrong_link_names_its_key_and_the_links_there_are(tmp_path, old, new, 
     assert "[robot].urdf" not in msg
     for w in words:
         assert w in msg
+
+
+def test_a_copied_task_says_how_to_find_its_urdf(tmp_path):
+    """`rcopt tasks` says: copy one to make your own; a URDF task's URDF path is relative to
+    the file's folder, so the message says where the shipped URDF is and how to use it."""
+    path = tmp_path / "mine.toml"
+    path.write_text(SHIPPED.read_text())
+    with pytest.raises(ProblemFileError) as info:
+        load_problem(path)
+    msg = str(info.value)
+    shipped = (problems_dir() / "robots" / "ur5.urdf").as_posix()
+    assert msg.startswith(f"{path}: [robot].urdf = 'robots/ur5.urdf'; expected a URDF file")
+    assert f'give its absolute path: urdf = "{shipped}"' in msg
+    # with that line the copy loads
+    path.write_text(SHIPPED.read_text().replace('"robots/ur5.urdf"', f'"{shipped}"'))
+    assert load_problem(path).robot.is_urdf
+    other = tmp_path / "other.toml"
+    other.write_text(SHIPPED.read_text().replace("robots/ur5.urdf", "robots/ur7.urdf"))
+    with pytest.raises(ProblemFileError, match="give an absolute path, or copy the URDF beside"):
+        load_problem(other)
