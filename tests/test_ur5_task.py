@@ -98,7 +98,7 @@ def test_gravity_defaults_to_minus_z_for_a_urdf_arm(tmp_path):
         ("ik_start_rad", 'elbow = "up"\nik_start_rad', ["[path].elbow", "'up'"]),
         # the URDF file
         ('urdf = "robots/ur5.urdf"', 'urdf = "robots/ur6.urdf"', ["[robot].urdf", "ur6.urdf"]),
-        ('tip_link = "tool0"', 'tip_link = "tool9"', ["[robot].urdf", "tool9"]),
+        ('tip_link = "tool0"', 'tip_link = "tool9"', ["[robot].tip_link", "tool9", "'tool0'"]),
         # the gravity vector
         ("gravity = [0.0, 0.0, -9.81]", "gravity = 9.81", ["[robot].gravity", "[gx, gy, gz]"]),
         # 3-D waypoints and orientations
