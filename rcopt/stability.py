@@ -824,6 +824,32 @@ class _Lmis:
         self._sizes.append(m)
         self._stacked = None
 
+    def psd_blocks(
+        self, coeff: np.ndarray, const: np.ndarray, param_coeff: np.ndarray | None = None
+    ) -> None:
+        """:meth:`psd` for K blocks of one size at once: ``coeff`` (K, n_z, m, m), ``const``
+        (K, m, m), ``param_coeff`` (K, n_z, m, m); the same program as K calls of :meth:`psd`,
+        bit for bit (the same operations on each entry)."""
+        m = const.shape[-1]
+        self._A.extend(-np.swapaxes(_svec(coeff), 1, 2))  # K of (m(m+1)/2, n_z)
+        if param_coeff is None:
+            self._D.extend(np.zeros_like(self._A[-1]) for _ in range(const.shape[0]))
+        else:
+            self._D.extend(-np.swapaxes(_svec(param_coeff), 1, 2))
+        self._b.extend(_svec(const))
+        self._sizes.extend([m] * const.shape[0])
+        self._stacked = None
+
+    def stack(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The blocks stacked: ``A``, ``D`` (the coefficients of ``t``) and ``b``.
+
+        Stacked once (on the first call; :meth:`solve` calls it) and kept until a block is
+        added.
+        """
+        if self._stacked is None:
+            self._stacked = (np.vstack(self._A), np.vstack(self._D), np.concatenate(self._b))
+        return self._stacked
+
     def solve(
         self, c: np.ndarray, solver_options: dict[str, Any], t: float = 0.0
     ) -> tuple[str, np.ndarray | None]:
@@ -835,9 +861,7 @@ class _Lmis:
         answers taken from there. Every caller re-checks the returned ``z`` in numpy either
         way, so the cache only skips the search, never the proof.
         """
-        if self._stacked is None:  # stacked once, on the first solve
-            self._stacked = (np.vstack(self._A), np.vstack(self._D), np.concatenate(self._b))
-        A0, D, b = self._stacked
+        A0, D, b = self.stack()
         A = A0 + t * D if t else A0
         status, x, cached = _cached_solve(self.n_z, np.asarray(c, float), A, b,
                                           tuple(self._sizes), dict(solver_options))
@@ -957,10 +981,11 @@ def _norm_coeffs(basis: np.ndarray, G: np.ndarray) -> np.ndarray:
     """Coefficients of ``[[s I, G^T P], [P G, s I]]`` in z = [p, s] (without the s column)."""
     nx, n = G.shape
     out = np.zeros((basis.shape[0], n + nx, n + nx))
-    for i, E in enumerate(basis):
-        PG = E @ G
-        out[i, n:, :n] = PG
-        out[i, :n, n:] = PG.T
+    # each E_i has at most one 1 per row and column: every entry is one product, exact in
+    # any order, so the batched product is the one-at-a-time one bit for bit
+    PG = basis @ G
+    out[:, n:, :n] = PG
+    out[:, :n, n:] = np.transpose(PG, (0, 2, 1))
     return out
 
 
@@ -1205,10 +1230,12 @@ def certify_gain(
         s_c = np.zeros((m, m))
         s_c[:nx, :nx] = fac * eye
         lin = np.zeros((nb + 2, m, m))
-        for i, E in enumerate(basis):
-            lin[i, :nx, :nx] = A.T @ E + E @ A
-            lin[i, :nx, nx:] = E @ Bw
-            lin[i, nx:, :nx] = Bw.T @ E
+        # A^T E_i + E_i A, E_i B_w for all i at once (one product per entry: bit for bit the
+        # one-at-a-time products, see _norm_coeffs)
+        lin[:nb, :nx, :nx] = np.einsum("ji,bjk->bik", A, basis) + basis @ A
+        EB = basis @ Bw
+        lin[:nb, :nx, nx:] = EB
+        lin[:nb, nx:, :nx] = np.transpose(EB, (0, 2, 1))
         lin[nb], lin[nb + 1] = s_c, mu_c
         prog.psd(-lin, -const)  # -(const + sum_j z_j lin_j) >= 0
     objective = np.zeros(nb + 2)
