@@ -1608,11 +1608,15 @@ def _read_urdf(ctx: _Ctx, robot: dict[str, Any]) -> tuple[Path, JointLimits]:
         raise ctx.fail("[robot].urdf", raw, "the path of a URDF file, relative to the problem file")
     path = Path(raw) if Path(raw).is_absolute() else ctx.source.parent / raw
     if not path.is_file():
+        shipped = problems_dir() / raw  # a copied task: its URDF stayed beside the original
         raise ctx.fail(
             "[robot].urdf",
             raw,
             "a URDF file relative to the problem file's folder ("
-            + (f"{path} is a folder" if path.is_dir() else f"no file {path}") + ")",
+            + (f"{path} is a folder" if path.is_dir() else f"no file {path}") + "); "
+            + (f"copy {shipped} to {path} too, or give its absolute path: urdf = "
+               f'"{shipped.as_posix()}"' if not Path(raw).is_absolute() and shipped.is_file()
+               else "give an absolute path, or copy the URDF beside the problem file"),
         )
     links = {}
     for key in ("base_link", "tip_link"):
@@ -1621,6 +1625,8 @@ def _read_urdf(ctx: _Ctx, robot: dict[str, Any]) -> tuple[Path, JointLimits]:
     try:
         limits = urdf_joint_limits(path, links.get("base_link"), links.get("tip_link"))
     except InputError as err:
+        if isinstance(getattr(err, "key", None), str):  # rcopt.urdf.UrdfLinkError: name the key
+            raise ctx.fail(f"[robot].{err.key}", err.value, err.expected) from err
         raise ProblemFileError(
             f"{ctx.source}: [robot].urdf = {raw!r}; expected a serial arm URDF "
             f"(with base_link / tip_link as given): {err}"
