@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rcopt import _interrupt
+from rcopt._heartbeat import Heartbeat
 from rcopt._version import __version__
 from rcopt.errors import InputError, OutputExistsError, ProblemFileError, RcoptError
 
@@ -292,6 +293,14 @@ def _add_scope(p: argparse.ArgumentParser) -> None:
     )
 
 
+#: Seconds between two of rcopt verify's "still certifying" lines on stderr (a set-scope or a
+#: URDF arm's certificate takes minutes; a planar file's a few seconds: no line).
+VERIFY_HEARTBEAT_S = 15.0
+#: What each --scope certifies, in verify's progress lines.
+_VERIFY_SCOPES = {"plant": "the plant of the file", "nominal": "the nominal model",
+                  "set": "every plant of [uncertainty]"}
+
+
 def _cmd_verify(args: argparse.Namespace) -> int:
     spec = _load(args)
     if args.robustness and spec.robot.is_urdf:
@@ -311,15 +320,20 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         figure = start_figure_worker()
     from rcopt.certificate import certify_problem, certify_urdf, write_verification
 
-    if spec.robot.is_urdf:  # over the URDF's joint box (docs/stability.md §7)
-        report = certify_urdf(spec, scope=args.scope)
-    else:
-        report = certify_problem(spec, scope=args.scope, robustness=args.robustness,
-                                 figure=figure or args.out is not None)
-        if spec.ilc.law != "pd":  # the law that runs decides (certificate.json's "law")
-            from rcopt.law_comparison import certify_law
+    what = _VERIFY_SCOPES[args.scope]
+    if args.scope == "set":  # minutes: say so before the work (the heartbeat follows)
+        print(f"rcopt verify: certifying {what} of {spec.source} (the set's LMIs take minutes "
+              "on 2 cores) ...", file=sys.stderr, flush=True)
+    with Heartbeat("rcopt verify: ... still certifying", f" ({what})", VERIFY_HEARTBEAT_S):
+        if spec.robot.is_urdf:  # over the URDF's joint box (docs/stability.md §7)
+            report = certify_urdf(spec, scope=args.scope)
+        else:
+            report = certify_problem(spec, scope=args.scope, robustness=args.robustness,
+                                     figure=figure or args.out is not None)
+            if spec.ilc.law != "pd":  # the law that runs decides (certificate.json's "law")
+                from rcopt.law_comparison import certify_law
 
-            report = certify_law(report, spec)
+                report = certify_law(report, spec)
     _interrupt.raise_if_interrupted()
     print(report.summary())
     certified = report.certified

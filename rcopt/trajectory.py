@@ -43,8 +43,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import sys
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -53,6 +51,7 @@ from typing import Any, Protocol
 import casadi as ca
 import numpy as np
 
+from rcopt._heartbeat import Heartbeat
 from rcopt._interrupt import raise_if_interrupted
 from rcopt._validation import check_choice, check_vector
 from rcopt.arms import model_arm
@@ -1581,54 +1580,20 @@ def _design_nlp(
 #: Seconds between two lines of :func:`design_reference`'s heartbeat during a long IPOPT solve.
 HEARTBEAT_S = 10.0
 
-#: The shortest pause between two heartbeat lines (an interval of 0 prints at once, then so).
-_HEARTBEAT_MIN_S = 0.5
-
-
-class _Heartbeat:
+class _Heartbeat(Heartbeat):
     """While the ``with`` block runs (an IPOPT solve), one line on stderr every ``interval_s``
-    seconds, from a daemon thread, in the style of rcopt's stage lines::
+    seconds (:class:`rcopt._heartbeat.Heartbeat`), in the style of rcopt's stage lines::
 
         [reference quintic] ... IPOPT still running after 10 s (optimized placement, limit round 1)
 
     Nothing is printed when the block ends first (a short solve), nor with ``interval_s``
-    None; ``interval_s = 0`` prints a line at once, then every :data:`_HEARTBEAT_MIN_S`. IPOPT
-    runs in CasADi's C++ with Python's lock released, so the thread gets to run meanwhile.
+    None; ``interval_s = 0`` prints a line at once. IPOPT runs in CasADi's C++ with Python's
+    lock released, so the thread gets to run meanwhile.
     """
 
     def __init__(self, method: str, detail: str, interval_s: float | None) -> None:
-        self.method, self.detail = method, detail
-        self.interval_s = interval_s
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._t0 = 0.0
-
-    def __enter__(self) -> _Heartbeat:
-        if self.interval_s is not None:
-            self._t0 = time.perf_counter()
-            self._thread = threading.Thread(
-                target=self._run, name="rcopt-ipopt-heartbeat", daemon=True
-            )
-            self._thread.start()
-        return self
-
-    def _run(self) -> None:
-        assert self.interval_s is not None
-        wait = max(self.interval_s, 0.0)
-        while not self._stop.wait(wait):
-            elapsed = time.perf_counter() - self._t0
-            print(
-                f"[reference {self.method}] ... IPOPT still running after {elapsed:.0f} s "
-                f"({self.detail})",
-                file=sys.stderr,
-                flush=True,
-            )
-            wait = max(self.interval_s, _HEARTBEAT_MIN_S)
-
-    def __exit__(self, *exc: object) -> None:
-        if self._thread is not None:
-            self._stop.set()
-            self._thread.join()
+        super().__init__(f"[reference {method}] ... IPOPT still running", f" ({detail})",
+                         interval_s, name="rcopt-ipopt-heartbeat")
 
 
 def _solve_design(

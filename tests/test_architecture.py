@@ -15,8 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: its own layer or below, and the imports have no cycle (so within a layer they point one way).
 LAYER_MODULES = {
     "foundations": [
-        "_version", "errors", "_validation", "_json", "_interrupt", "_output", "_native",
-        "_background",
+        "_version", "errors", "_validation", "_json", "_interrupt", "_heartbeat", "_output",
+        "_native", "_background",
     ],
     "mathematics": [
         "friction", "dynamics", "robot", "urdf", "interval", "corrections", "splines", "ilc",

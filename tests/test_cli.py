@@ -740,3 +740,26 @@ def test_out_message_names_the_flag_once():
     plain = OutputExistsError("runs/y: exists and is not empty.", reason="not_empty")
     assert cli._out_message(plain) == ("--out runs/y: exists and is not empty. Use --force to "
                                        "replace a folder rcopt wrote.")
+
+
+def test_verify_says_it_is_still_certifying_during_long_work(monkeypatch, capsys):
+    """A set-scope verify says before its work that it takes minutes, and every
+    VERIFY_HEARTBEAT_S seconds that it is still working (it printed nothing for 5 minutes;
+    new-user trial). The certificate is replaced by a slow stand-in here."""
+    import time
+
+    import rcopt.certificate
+    from rcopt.errors import InputError
+
+    def slow(spec, **kwargs):
+        time.sleep(1.2)
+        raise InputError("stand-in certificate: stop here")
+
+    monkeypatch.setattr(rcopt.certificate, "certify_problem", slow)
+    monkeypatch.setattr(cli, "VERIFY_HEARTBEAT_S", 0.0)
+    assert cli.main(["verify", "--task", "painting_sweep", "--scope", "set"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("rcopt verify: certifying every plant of [uncertainty] of ")
+    beats = [line for line in err if line.startswith("rcopt verify: ... still certifying after")]
+    assert beats and all(line.endswith("s (every plant of [uncertainty])") for line in beats)
+    assert err[-1] == "rcopt verify: error: stand-in certificate: stop here"
