@@ -1107,7 +1107,11 @@ def design(
             certified, own_s = _certify_timed(spec, cert_setup, scope, robustness)
         waited = time.perf_counter() - t0
         timings["stability"] = own_s
-        beside = ("the references, simulations and codegen" if early else "the codegen stage")
+        # what ran meanwhile: the stages this design has (no codegen with codegen=False)
+        beside = ", ".join(
+            [*(["the references", "simulations"] if early else []),
+             *(["the law comparison"] if comparison is not None else []),
+             *(["codegen"] if codegen else [])]) or "the report's figures"
         ahead = getattr(certified[0], "timings_s", {}).get("prepared")  # prepare_certificate
         emit("stability", None, "done", own_s,
              f"{_stability_message(*certified)} (in a background process beside {beside}, "

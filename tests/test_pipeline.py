@@ -397,4 +397,7 @@ def test_stability_in_a_worker_gives_the_same_design(tmp_path, scope, torque_lim
     assert (start < order.index(("reference", "start"))) == early
     done = next(e for e in events if e.stage == "stability" and e.state == "done")
     assert "in a background process beside" in done.message
+    # it names what ran meanwhile, and no codegen stage where there is none (codegen=False)
+    assert "codegen" not in done.message
+    assert ("beside the references, simulations" in done.message) == early
     assert done.elapsed_s == beside.timings_s["stability"] > 0
