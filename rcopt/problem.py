@@ -1144,10 +1144,20 @@ class _Ctx:
         )
 
     def fail(self, key: str, value: Any, expected: str) -> ProblemFileError:
-        text = repr(value)
+        text = _as_written(value)
         if len(text) > 80:
             text = text[:77] + "..."
         return ProblemFileError(f"{self.source}: {key} = {text}; expected {expected}.")
+
+
+def _as_written(value: Any) -> str:
+    """A value in an error message as TOML spells it where Python's repr differs (booleans
+    ``true``/``false``, also inside lists; ``gravity = True`` read as a Python value)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_as_written(v) for v in value) + "]"
+    return repr(value)
 
 
 def _key(section: str, name: str) -> str:

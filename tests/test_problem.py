@@ -431,3 +431,14 @@ def test_check_vector_names_the_entry_it_refuses(value, kw, message):
     with pytest.raises(InputError) as err:
         check_vector("q", value, **kw)
     assert str(err.value) == message
+
+
+@pytest.mark.parametrize("written, shown", [("true", "true"), ("[true, 9.81]", "[true, 9.81]")])
+def test_a_boolean_in_an_error_is_spelt_as_toml_spells_it(tmp_path, written, shown):
+    """'[robot].gravity = true' in the message, not Python's 'True' (new-user trial)."""
+    path = tmp_path / "bool.toml"
+    path.write_text(PAINTING.read_text().replace("gravity = 9.81", f"gravity = {written}", 1))
+    with pytest.raises(ProblemFileError) as info:
+        load_problem(path)
+    assert f"[robot].gravity = {shown};" in str(info.value)
+    assert "True" not in str(info.value)
