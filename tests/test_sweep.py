@@ -636,5 +636,7 @@ def test_one_ctrl_c_during_the_cluster_start_stops_the_study(tmp_path):
     os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C does: the starting workers get it too
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert err.splitlines() == ["rcopt sweep: interrupted (SIGINT)"], err
+    lines = err.splitlines()  # the start line, then the one line of the interrupt
+    assert lines[0].startswith("sweep: 12 of 12 samples to run (0 already in "), err
+    assert lines[1:] == ["rcopt sweep: interrupted (SIGINT)"], err
     assert json.loads((out / "study.json").read_text())["status"] == "interrupted"

@@ -386,6 +386,11 @@ def run_sweep(spec: ProblemSpec, out: str | Path, settings: SweepSettings, *,
         t_start = time.perf_counter()
         load_start = os.getloadavg()[0]
         if client is None:
+            if settings.progress:  # the cluster's start takes seconds to tens of seconds
+                where = settings.scheduler or "a local Dask cluster"
+                sys.stderr.write(f"sweep: {len(missing)} of {n} samples to run ({len(have)} "
+                                 f"already in {folder.path}); starting {where} ...\n")
+                sys.stderr.flush()
             client, cluster, n_workers = _client(settings)
             own = client
         else:
