@@ -244,6 +244,11 @@ def test_study_is_complete_and_reports(study):
               "figures/divergence_map.png", "figures/worst_case.png"):
         assert (res.out / f).stat().st_size > 0, f
     assert doc["certificate"]["verdict"]  # observer B: the certificate says why it cannot
+    md = (res.out / "report.md").read_text()
+    # 6 samples: the rank-correlation column says it means little; a | in a cell is escaped
+    assert "with the score over 6 samples; too few to mean much)" in md
+    reason = doc["certificate"]["reason"]
+    assert ("|" not in reason) or reason.replace("|", "\\|") in md
     assert 0.0 <= doc["engine"]["overhead_fraction"] < 1.0
     assert 0.0 <= doc["engine"]["scheduling_gap_fraction"] < 1.0
     assert doc["engine"]["search_wall_s"] > 0 and len(doc["engine"]["load_1min"]) == 2
@@ -640,3 +645,11 @@ def test_one_ctrl_c_during_the_cluster_start_stops_the_study(tmp_path):
     assert lines[0].startswith("sweep: 12 of 12 samples to run (0 already in "), err
     assert lines[1:] == ["rcopt sweep: interrupted (SIGINT)"], err
     assert json.loads((out / "study.json").read_text())["status"] == "interrupted"
+
+
+def test_report_numbers_and_ranges_to_four_digits():
+    """The certificate's rho range is printed as [0.7692, 1.3], not unrounded (new-user trial)."""
+    from rcopt.sweep._report import _g
+
+    assert _g([0.7692307692307693, 1.3000000000000003]) == "[0.7692, 1.3]"
+    assert _g(None) == "-" and _g(12) == "12" and _g(0.123456) == "0.1235"

@@ -44,6 +44,11 @@ _CERTIFIED_STEMS = ("mass_scale", "inertia_scale", "payload_kg")
 
 
 
+#: Fewer samples than this: the report says the influence column (a rank correlation) means
+#: little.
+MIN_INFLUENCE_SAMPLES = 20
+
+
 def _influence(result: SweepResult) -> dict[str, float]:
     """|Spearman rank correlation| of each parameter with the score (diverged = largest)."""
     s = np.array([r.score for r in result.samples])
@@ -258,6 +263,8 @@ def _g(x: Any) -> str:
         return "-"
     if isinstance(x, float):
         return f"{x:.4g}"
+    if isinstance(x, list | tuple):  # a range: [low, high], each to 4 digits
+        return "[" + ", ".join(_g(v) for v in x) + "]"
     return str(x)
 
 
@@ -276,7 +283,9 @@ def _tables(doc: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]
         ],
     ), (
         "The set",
-        ["parameter", "low", "high", "unit", "influence"],
+        ["parameter", "low", "high", "unit",
+         f"influence (|Spearman rank correlation| with the score over {doc['samples']} samples"
+         + ("; too few to mean much" if doc["samples"] < MIN_INFLUENCE_SAMPLES else "") + ")"],
         [[d["name"], _g(d["low"]), _g(d["high"]), d["unit"], _g(doc["influence"][d["name"]])]
          for d in doc["dimensions"]],
     )]
@@ -315,7 +324,8 @@ def _markdown(doc: dict[str, Any]) -> str:
     for title, cols, rows in _tables(doc):
         lines += [f"## {title}", "", "| " + " | ".join(cols) + " |",
                   "|" + "---|" * len(cols)]
-        lines += ["| " + " | ".join(c.replace("|", "/") for c in r) + " |" for r in rows]
+        # a | inside a cell (a norm in the certificate's reason) escaped, not rewritten
+        lines += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows]
         lines.append("")
     lines.append("## Figures")
     lines.append("")
