@@ -41,7 +41,7 @@ from rcopt.errors import InputError, OutputExistsError, ProblemFileError, RcoptE
 
 if TYPE_CHECKING:  # pragma: no cover
     from rcopt._background import Worker
-    from rcopt.pipeline import DesignResult
+    from rcopt.pipeline import DesignResult, StageEvent
     from rcopt.problem import ProblemSpec
     from rcopt.report_figures import RenderedFigure
 
@@ -293,6 +293,9 @@ def _add_scope(p: argparse.ArgumentParser) -> None:
     )
 
 
+#: Seconds between two "still running" lines of a long rcopt design stage on stderr (a URDF
+#: arm's simulation or codegen takes tens of seconds; painting's stages a few: no line).
+DESIGN_HEARTBEAT_S = 15.0
 #: Seconds between two of rcopt verify's "still certifying" lines on stderr (a set-scope or a
 #: URDF arm's certificate takes minutes; a planar file's a few seconds: no line).
 VERIFY_HEARTBEAT_S = 15.0
@@ -436,21 +439,37 @@ def _design_with(args: argparse.Namespace, worker: Worker) -> int:
         figures.extend(render_figures(so_far, worker=worker))
         drawn_s[0] = time.perf_counter() - t0
 
-    result = design(
-        spec,
-        methods=methods,
-        placement=args.placement,
-        iterations=args.iterations,
-        codegen=not args.no_codegen,
-        compare_placements=args.compare_placements,
-        scope=args.scope,
-        robustness=True,
-        laws=laws,
-        progress=lambda event: stage(event.line()),
-        worker=worker,
-        while_certifying=draw,
-        **({"heartbeat_s": None} if args.quiet else {}),
-    )
+    beat: list[Heartbeat] = []  # the running stage's "still running" line (one at a time)
+
+    def on_event(event: StageEvent) -> None:
+        while beat:
+            beat.pop().__exit__(None, None, None)
+        stage(event.line())
+        # the reference stage has IPOPT's own heartbeat (rcopt.trajectory)
+        if event.state == "start" and event.stage != "reference" and not args.quiet:
+            label = event.stage if event.method is None else f"{event.stage} {event.method}"
+            beat.append(Heartbeat(f"[{label}] ... still running", "",
+                                  DESIGN_HEARTBEAT_S).__enter__())
+
+    try:
+        result = design(
+            spec,
+            methods=methods,
+            placement=args.placement,
+            iterations=args.iterations,
+            codegen=not args.no_codegen,
+            compare_placements=args.compare_placements,
+            scope=args.scope,
+            robustness=True,
+            laws=laws,
+            progress=on_event,
+            worker=worker,
+            while_certifying=draw,
+            **({"heartbeat_s": None} if args.quiet else {}),
+        )
+    finally:
+        while beat:
+            beat.pop().__exit__(None, None, None)
     t0 = time.perf_counter()
     if not figures:
         stage("[report] ...")

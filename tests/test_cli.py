@@ -763,3 +763,35 @@ def test_verify_says_it_is_still_certifying_during_long_work(monkeypatch, capsys
     beats = [line for line in err if line.startswith("rcopt verify: ... still certifying after")]
     assert beats and all(line.endswith("s (every plant of [uncertainty])") for line in beats)
     assert err[-1] == "rcopt verify: error: stand-in certificate: stop here"
+
+
+def test_a_long_design_stage_says_it_is_still_running(tmp_path, monkeypatch, capsys):
+    """Every DESIGN_HEARTBEAT_S seconds of a stage, '[stage method] ... still running after N
+    s' on stderr (a URDF arm's 35 s stages were silent; new-user trial); none after the stage
+    is done, none with --quiet."""
+    import time
+
+    import rcopt.pipeline
+    import rcopt.report
+
+    def fake_design(spec, *, progress, **kwargs):
+        ev = rcopt.pipeline.StageEvent
+        progress(ev(stage="simulation", method="quintic", state="start"))
+        time.sleep(1.2)
+        progress(ev(stage="simulation", method="quintic", state="done", elapsed_s=1.2))
+        time.sleep(0.8)
+        return _FakeDesign(True, True)
+
+    monkeypatch.setattr(rcopt.pipeline, "design", fake_design)
+    monkeypatch.setattr(rcopt.report, "write_report",
+                        lambda result, out, force, worker, figures: Path(out))
+    monkeypatch.setattr(cli, "DESIGN_HEARTBEAT_S", 0.0)
+    assert cli.main(["design", "--task", "painting", "--out", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    done = err.index("[simulation quintic] done in 1.20 s")
+    beats = [i for i, line in enumerate(err)
+             if line.startswith("[simulation quintic] ... still running after ")]
+    assert beats and max(beats) < done
+    assert cli.main(["design", "--task", "painting", "--out", str(tmp_path / "q"),
+                     "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
