@@ -281,6 +281,14 @@ def _add_verify(p: argparse.ArgumentParser) -> None:
         help="also find the largest uniform mass error and payload with monotone learning "
         "(about 1.5 s; rcopt design always does)",
     )
+    p.add_argument(
+        "--box",
+        choices=("urdf", "task"),
+        default="urdf",
+        help="URDF arm: the joint box to certify over: the URDF's joint limits (default) or "
+        "the task's (the path's inverse kinematics +- 0.1 rad, as rcopt design; whether the "
+        "trials stay in it is checked by design, not by verify)",
+    )
 
 
 def _add_scope(p: argparse.ArgumentParser) -> None:
@@ -312,6 +320,16 @@ def _cmd_verify(args: argparse.Namespace) -> int:
             "robustness margins (largest mass error and payload) are computed for planar "
             "arms; expected a planar arm's problem file, or leave --robustness out."
         )
+    if args.box == "task" and not spec.robot.is_urdf:
+        raise InputError(
+            f"--box task with {spec.source}: a planar arm's certificate covers every "
+            "configuration already; expected a URDF arm's problem file, or leave --box out."
+        )
+    if args.box == "task" and spec.path is None:
+        raise InputError(
+            f"--box task with {spec.source}: no [path], so no task joint box (the path's "
+            "inverse kinematics); expected a problem file with a 3-D [path], or --box urdf."
+        )
     _require_scope(spec, args.scope)
     if args.out is not None:
         _check_out(args.out, force=args.force)
@@ -328,8 +346,13 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         print(f"rcopt verify: certifying {what} of {spec.source} (the set's LMIs take minutes "
               "on 2 cores) ...", file=sys.stderr, flush=True)
     with Heartbeat("rcopt verify: ... still certifying", f" ({what})", VERIFY_HEARTBEAT_S):
-        if spec.robot.is_urdf:  # over the URDF's joint box (docs/stability.md §7)
-            report = certify_urdf(spec, scope=args.scope)
+        if spec.robot.is_urdf:  # over the URDF's or the task's joint box (docs/stability.md §7)
+            box = None
+            if args.box == "task":
+                from rcopt.box_certificate import task_joint_box
+
+                box = task_joint_box(spec)
+            report = certify_urdf(spec, scope=args.scope, box=box)
         else:
             report = certify_problem(spec, scope=args.scope, robustness=args.robustness,
                                      figure=figure or args.out is not None)

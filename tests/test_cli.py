@@ -795,3 +795,30 @@ def test_a_long_design_stage_says_it_is_still_running(tmp_path, monkeypatch, cap
     assert cli.main(["design", "--task", "painting", "--out", str(tmp_path / "q"),
                      "--quiet"]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_verify_box_task_certifies_a_urdf_arm_over_the_task_joint_box(monkeypatch, capsys):
+    """--box task: the URDF arm's certificate over rcopt.box_certificate.task_joint_box (as
+    rcopt design), not the URDF's whole box (which refuses ur5_painting; new-user trial);
+    refused at once for a planar arm."""
+    import rcopt.certificate
+    from rcopt.box_certificate import task_joint_box
+    from rcopt.errors import InputError
+    from rcopt.problem import load_problem, resolve_task
+
+    seen = []
+
+    def fake(spec, *, scope, box=None, setup=None):
+        seen.append(box)
+        raise InputError("stand-in certificate: stop here")
+
+    monkeypatch.setattr(rcopt.certificate, "certify_urdf", fake)
+    assert cli.main(["verify", "--task", "ur5_painting", "--box", "task"]) == 2
+    assert cli.main(["verify", "--task", "ur5_painting"]) == 2
+    want = task_joint_box(load_problem(resolve_task("ur5_painting")))
+    assert seen[1] is None and seen[0] is not None
+    assert (seen[0].lower, seen[0].upper, seen[0].label) == (want.lower, want.upper, want.label)
+    capsys.readouterr()
+    assert cli.main(["verify", "--task", "painting", "--box", "task"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rcopt verify: error: --box task with ") and "planar arm" in err
