@@ -127,13 +127,7 @@ def _torque_energy(spec: ProblemSpec) -> str | None:
     import numpy as np
 
     from rcopt.arms import model_arm
-    from rcopt.path import ik_two_link
-    from rcopt.trajectory import (
-        _initial_points,
-        _process_corner_times,
-        _urdf_path_ik,
-        knot_layout,
-    )
+    from rcopt.trajectory import _fixed_joint_points, _initial_points, knot_layout
 
     path = spec.path
     place = "nonuniform" if spec.trajectory.placement == "optimized" else (
@@ -141,16 +135,8 @@ def _torque_energy(spec: ProblemSpec) -> str | None:
     try:
         layout = knot_layout(path, spec.trajectory.control_points, place)
         _, q0 = _initial_points(spec, layout)
-        points = [(float(t), q0[i], True) for i, t in enumerate(layout.t) if layout.fixed_knot[i]]
-        if spec.design.waypoint_tolerance_m == 0:
-            tc, wc = _process_corner_times(path, skip_dwells=True)
-            if tc.size:
-                if spec.robot.is_urdf:
-                    qc = _urdf_path_ik(spec, tuple(float(t) for t in layout.t)).at_times(tc)
-                else:
-                    l1, l2 = spec.robot.lengths
-                    qc = ik_two_link(wc, l1, l2, elbow=path.elbow, label="process waypoint")
-                points += [(float(t), q, False) for t, q in zip(tc, qc, strict=True)]
+        # unwrapped as the velocity check's (the potential energy is 2 pi periodic anyway)
+        points = _fixed_joint_points(spec, layout, q0)
     except RcoptError:
         return None  # an unreachable path: reported by the reference check
     arm = model_arm(spec)

@@ -1727,19 +1727,12 @@ def _check_solver_settings(spec: ProblemSpec) -> None:
         )
 
 
-def _check_limits_feasible(spec: ProblemSpec, layout: KnotLayout, Q0: np.ndarray) -> None:
-    r"""Necessary conditions of the velocity and acceleration limits, checked before IPOPT.
-
-    The joint values are fixed at the start, the end, both ends of every dwell and (when
-    ``waypoint_tolerance_m = 0``) at the process waypoints' times. Between two such instants
-    ``t_a < t_b`` joint j moves :math:`|\Delta q_j|`, which needs a velocity of at least
-    :math:`|\Delta q_j| / (t_b - t_a)` somewhere; between two rests (zero velocity at both
-    ends) it needs an acceleration of at least :math:`4 |\Delta q_j| / (t_b - t_a)^2`, from
-    or to one rest :math:`2 |\Delta q_j| / (t_b - t_a)^2`.
-    """
-    lim = spec.design.limits
-    if lim.velocity_rad_s is None and lim.acceleration_rad_s2 is None:
-        return
+def _fixed_joint_points(spec: ProblemSpec, layout: KnotLayout, Q0: np.ndarray
+                        ) -> list[tuple[float, np.ndarray, bool]]:
+    """The instants whose joint values the path fixes, in time order, as ``(t, q, at_rest)``:
+    the start, the end and both ends of every dwell (knots with ``fixed_knot``, at rest, from
+    the start values ``Q0``) and, with ``waypoint_tolerance_m = 0``, the process waypoints (not
+    at rest; inverse kinematics in the unwrapped branch closest to ``Q0``)."""
     path = spec.path
     assert path is not None
     points = [(float(t), Q0[i], True) for i, t in enumerate(layout.t) if layout.fixed_knot[i]]
@@ -1758,6 +1751,23 @@ def _check_limits_feasible(spec: ProblemSpec, layout: KnotLayout, Q0: np.ndarray
                 q = q + 2 * np.pi * np.round((Q0[k] - q) / (2 * np.pi))
                 points.append((float(t), q, False))
     points.sort(key=lambda p: p[0])
+    return points
+
+
+def _check_limits_feasible(spec: ProblemSpec, layout: KnotLayout, Q0: np.ndarray) -> None:
+    r"""Necessary conditions of the velocity and acceleration limits, checked before IPOPT.
+
+    The joint values are fixed at the start, the end, both ends of every dwell and (when
+    ``waypoint_tolerance_m = 0``) at the process waypoints' times. Between two such instants
+    ``t_a < t_b`` joint j moves :math:`|\Delta q_j|`, which needs a velocity of at least
+    :math:`|\Delta q_j| / (t_b - t_a)` somewhere; between two rests (zero velocity at both
+    ends) it needs an acceleration of at least :math:`4 |\Delta q_j| / (t_b - t_a)^2`, from
+    or to one rest :math:`2 |\Delta q_j| / (t_b - t_a)^2`.
+    """
+    lim = spec.design.limits
+    if lim.velocity_rad_s is None and lim.acceleration_rad_s2 is None:
+        return
+    points = _fixed_joint_points(spec, layout, Q0)
     for (ta, qa, rest_a), (tb, qb, rest_b) in zip(points[:-1], points[1:], strict=True):
         dt = tb - ta
         if dt <= 1e-12:
