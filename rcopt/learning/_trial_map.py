@@ -80,7 +80,7 @@ _CHEAP_OPS = frozenset((ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_NEG, ca.OP_SQ, ca
 
 def accumulate(
     name: str, fun: ca.Function, n_steps: int, *, reverse: bool = False,
-    fixed: tuple[int, ...] = (), base: int = TAPE_UNROLL["base"],
+    fixed: tuple[int, ...] = (), base: int = TAPE_UNROLL["base"], last_only: bool = False,
 ) -> ca.Function:
     r"""``fun`` run over ``n_steps`` steps with its first input carried from step to step, as
     ``fun.mapaccum(name, n_steps, [0], [0])``, forwards or (``reverse``) backwards in time.
@@ -92,7 +92,10 @@ def accumulate(
     reads its inputs from column k: the data stay in time order, so no input is reversed
     (reversing a trial's columns costs about as much as a sweep, in numpy or as an index
     table in the generated code). Output 0 holds, in column k, the accumulator that step k
-    returned.
+    returned; with ``last_only``, only the one the last step returned (a_N forwards, a_0
+    backwards), one column: a sweep that needs no other accumulator neither stores nor
+    copies them (the adjoints and tangents of a trial: 6-12 values per step, copied once
+    per level).
 
     The steps are grouped as mapaccum groups them (its ``base`` option): a tower of named
     functions of at most ``base`` calls each (``{name}_{size}``); each level copies its inputs
@@ -138,13 +141,14 @@ def accumulate(
                                       for i in range(1, n_in))])
             for o in range(n_out):
                 outs[o][j] = res[o]
-            a = res[0] if sizes[j] == 1 else res[0][:, 0 if reverse else sizes[j] - 1]
+            a = res[0] if sizes[j] == 1 or last_only else (
+                res[0][:, 0 if reverse else sizes[j] - 1])
         ins = [acc, *(fixed_in[i] if i in fixed else ca.horzcat(*stacked[i])
                       for i in range(1, n_in))]
         levels[size] = ca.Function(
             f"{name}_{size}" if size != n_steps else name, ins,
-            [ca.horzcat(*o) for o in outs], [fun.name_in(i) for i in range(n_in)],
-            [fun.name_out(o) for o in range(n_out)])
+            [a if o == 0 and last_only else ca.horzcat(*outs[o]) for o in range(n_out)],
+            [fun.name_in(i) for i in range(n_in)], [fun.name_out(o) for o in range(n_out)])
         return levels[size]
 
     return level(int(n_steps))
@@ -442,14 +446,14 @@ class TapeGraph:
         jvp_step = tm._tape_parts[3]
         args = [self.tape, self.x[:, :N], self._held[:, :N], self._stages, self._params]
         if before is None:
-            dX, dE = tm._tape_sweep_funs[2](ca.DM.zeros(nx), *args, du[:, :N])
+            dx_N, dE = tm._tape_sweep_funs[2](ca.DM.zeros(nx), *args, du[:, :N])
             DU = None
         else:
             f, a_0, inputs = before
             sweep = tm._chained_sweep("jvp", f)
             acc, dE, DU = sweep(ca.vertcat(a_0, ca.DM.zeros(nx)), *args, *inputs)
-            dX = acc[f.size1_in(0):, :]
-        _, dE_N = jvp_step(dX[:, N - 1], self.x[:, N], self._held[:, N], self._stage_end,
+            dx_N = acc[f.size1_in(0):]  # the sweeps keep the last accumulator only
+        _, dE_N = jvp_step(dx_N, self.x[:, N], self._held[:, N], self._stage_end,
                            self._params, ca.DM.zeros(n))
         Jdu = ca.horzcat(dE, dE_N)
         return Jdu if before is None else (Jdu, DU)
@@ -698,8 +702,9 @@ class TrialMap:
         # params (input 3 of the step, 5 of its derivatives) is the same at every step
         self._tape_sweep_funs = (
             accumulate("trial_tape_steps", tstep, N, fixed=(3,)),
-            accumulate("trial_vjp_tape_sweep", tvjp, N, reverse=True, fixed=(5,)),
-            accumulate("trial_jvp_tape_sweep", tjvp, N, fixed=(5,)),
+            accumulate("trial_vjp_tape_sweep", tvjp, N, reverse=True, fixed=(5,),
+                       last_only=True),
+            accumulate("trial_jvp_tape_sweep", tjvp, N, fixed=(5,), last_only=True),
         )
         x0 = ca.MX.sym("x0", nx)
         u = ca.MX.sym("u_l", N + 1, n)
@@ -748,13 +753,14 @@ class TrialMap:
             fun = ca.Function(f"step_vjp_tape_{f.name()}", [acc, *common, w, *extra],
                               [ca.vertcat(lam, a), g, y], {"cse": True})
             sweep = accumulate(f"trial_vjp_tape_{f.name()}", fun, self.n_steps,
-                               reverse=True, fixed=(5,))
+                               reverse=True, fixed=(5,), last_only=True)
         else:  # f's step makes du_k, then the tangent's step with it
             a, du = f(acc[:na], *extra)
             dx, de = step(acc[na:], *common, du)
             fun = ca.Function(f"step_jvp_tape_{f.name()}", [acc, *common, *extra],
                               [ca.vertcat(a, dx), de, du], {"cse": True})
-            sweep = accumulate(f"trial_jvp_tape_{f.name()}", fun, self.n_steps, fixed=(5,))
+            sweep = accumulate(f"trial_jvp_tape_{f.name()}", fun, self.n_steps, fixed=(5,),
+                               last_only=True)
         self._chained[key] = sweep
         return sweep
 

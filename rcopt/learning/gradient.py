@@ -154,8 +154,9 @@ class InverseHessianSweep:
         #: The backward and forward steps, for a law's graph that runs them inside its own
         #: sweeps (:meth:`rcopt.learning._trial_map.TapeGraph.vjp`, ``then``; ``jvp``, ``before``).
         self.steps = (back, fwd)
-        self._sweeps = (accumulate("inverse_hessian_backward", back, N, reverse=True),
-                        accumulate("inverse_hessian_forward", fwd, N))
+        self._sweeps = (accumulate("inverse_hessian_backward", back, N, reverse=True,
+                                   last_only=True),
+                        accumulate("inverse_hessian_forward", fwd, N, last_only=True))
         tables = self.table_symbols()
         g_in, rs = ca.MX.sym("g", n, N + 1), ca.MX.sym("r_plus_s", n)
         self.function = ca.Function(
