@@ -738,7 +738,8 @@ def test_fused_norm_update_is_the_vjp_step(painting, short):
 def test_accumulate_equals_a_loop_over_the_steps(reverse):
     """accumulate: the step carried over N steps (N > base, so a tower of two levels and a
     remainder), forwards or backwards in time, equals the plain Python loop; forwards it
-    equals CasADi's own mapaccum."""
+    equals CasADi's own mapaccum; with last_only it keeps the last accumulator alone, the
+    same values bit for bit."""
     import casadi as ca
 
     from rcopt.learning._trial_map import accumulate
@@ -760,6 +761,13 @@ def test_accumulate_equals_a_loop_over_the_steps(reverse):
         A_m, O_m = f.mapaccum("M", N, [0], [0])([1.0, 0.5], xs, 2.0)
         np.testing.assert_array_equal(np.array(A), np.array(A_m))
         np.testing.assert_array_equal(np.array(O), np.array(O_m))
+    # last_only (the sweeps of the gradient update and the inverse Hessian): the accumulator
+    # the last step returned, and every other output, bit for bit those of the stacked form
+    A_l, O_l = accumulate("L", f, N, reverse=reverse, fixed=(2,), base=4, last_only=True)(
+        [1.0, 0.5], xs, 2.0)
+    assert A_l.shape == (2, 1)
+    np.testing.assert_array_equal(np.array(A_l).ravel(), np.array(A)[:, 0 if reverse else -1])
+    np.testing.assert_array_equal(np.array(O_l), np.array(O))
 
 
 def test_addition_theorems_keep_the_step_and_drop_a_third_of_its_sines(painting, short,

@@ -402,6 +402,9 @@ class TapeGraph:
         self.x, self.tape = x, tape
         self._held, self._stages, self._params = held, stages, params
         N, m3 = trial_map.n_steps, trial_map._stage_width
+        # the steps' columns, sliced once for both sweeps (each slice is a copy of the trial's
+        # states and inputs in the generated code)
+        self._steps = (x[:, :N], held[:, :N])
         end = stages[2 * m3 // 3 :, N - 1]
         self._stage_end = ca.vertcat(end, end, end)  # the last sample's, as in the rollout
 
@@ -421,7 +424,7 @@ class TapeGraph:
         vjp_step = tm._tape_parts[4]
         lam_N, _ = vjp_step(self.x[:, N], self._held[:, N], self._stage_end, self._params,
                             ca.DM.zeros(nx), w[:, N])
-        args = [self.tape, self.x[:, :N], self._held[:, :N], self._stages, self._params,
+        args = [self.tape, *self._steps, self._stages, self._params,
                 w[:, :N]]
         if then is None:
             _, G = tm._tape_sweep_funs[1](lam_N, *args)
@@ -444,7 +447,7 @@ class TapeGraph:
         tm = self._tm
         N, nx, n = tm.n_steps, tm.nx, tm.n_joints
         jvp_step = tm._tape_parts[3]
-        args = [self.tape, self.x[:, :N], self._held[:, :N], self._stages, self._params]
+        args = [self.tape, *self._steps, self._stages, self._params]
         if before is None:
             dx_N, dE = tm._tape_sweep_funs[2](ca.DM.zeros(nx), *args, du[:, :N])
             DU = None

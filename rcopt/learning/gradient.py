@@ -422,7 +422,7 @@ class GradientILC:
     def _build_update(self) -> ca.Function:
         r"""The update around trial i as one CasADi function (compiled like the trial map):
 
-        ``gradient_update_<rule>[_model_inverse](x0, u_l, d, stages, params, e[, A, B, K,
+        ``gradient_update_<rule>[_model_inverse](x0, held, stages, params, e[, A, B, K,
         Hinv, r_plus_s][, g_prev, z_prev, p_prev, previous]) -> (g[, z, p, slope,
         curvature])``, signals of shape (n, N + 1) (numpy (N + 1, n)): the model's trial
         with its tape, :math:`g = G^Te` by the reverse sweep, :math:`z = H^{-1}g`
@@ -431,16 +431,19 @@ class GradientILC:
         :math:`\langle g, p\rangle \le 0`), :math:`Gp` by the tangent sweep and
         slope :math:`\langle g, p\rangle`, curvature :math:`\lVert Gp\rVert^2`. The tape
         and the products never leave the generated code: one call per update, each input
-        passed as its numpy buffer. ``"norm"``: ``(x0, u_l, d, stages, params, e) -> g``."""
+        passed as its numpy buffer; ``held`` is u_l over d per sample, shape (2 n, N + 1)
+        (numpy (N + 1, 2 n), made by :meth:`_call_update`: built in the graph, it would be
+        four copies of the trial's inputs). ``"norm"``: ``(x0, held, stages, params, e) ->
+        g``."""
         tm, pre = self.trial_map, self._inverse_hessian
         N, n, nx = tm.n_steps, tm.n_joints, tm.nx
         x0 = ca.MX.sym("x0", nx)
-        u, d = ca.MX.sym("u_l", n, N + 1), ca.MX.sym("d", n, N + 1)
         stages = ca.MX.sym("stages", tm._stage_width, N)
         params = ca.MX.sym("params", tm._n_params)
         e = ca.MX.sym("e", n, N + 1)
-        ins, names = [x0, u, d, stages, params, e], ["x0", "u_l", "d", "stages", "params", "e"]
-        graph = tm.tape_graph(x0, ca.vertcat(u, d), stages, params)
+        held = ca.MX.sym("held", 2 * n, N + 1)
+        ins, names = [x0, held, stages, params, e], ["x0", "held", "stages", "params", "e"]
+        graph = tm.tape_graph(x0, held, stages, params)
         name = "gradient_update_" + self.step_rule.replace("-", "_")
         if self.step_rule == "norm":
             g = graph.vjp(e)  # G^T e, one reverse sweep from the tape
@@ -494,7 +497,7 @@ class GradientILC:
             local["entry"] = fun.buffer()
         buf, trigger = local["entry"]
         args = [np.ascontiguousarray(a, dtype=float) for a in
-                (pt.x0, u, pt.d, pt.stages, pt.params, e, *extra)]
+                (pt.x0, np.hstack((u, pt.d)), pt.stages, pt.params, e, *extra)]
         for i, a in enumerate(args):
             buf.set_arg(i, memoryview(a))
         outs = [np.empty((fun.size2_out(i), fun.size1_out(i))) for i in range(fun.n_out())]
