@@ -113,10 +113,11 @@ def _check_study_out(out: str | Path) -> Path:
     return path
 
 
-def _check_count(flag: str, value: int | None) -> None:
-    """A count flag (``--iterations``, ``--workers``): a whole number >= 1, checked at once."""
-    if value is not None and value < 1:
-        raise InputError(f"{flag} = {value}; expected a whole number >= 1.")
+def _check_count(flag: str, value: int | None, minimum: int = 1) -> None:
+    """A count flag (``--iterations``, ``--workers``): a whole number >= ``minimum``, checked at
+    once."""
+    if value is not None and value < minimum:
+        raise InputError(f"{flag} = {value}; expected a whole number >= {minimum}.")
 
 
 def _parse_methods(text: str | None) -> list[str] | None:
@@ -150,7 +151,8 @@ def _require_scope(spec: ProblemSpec, scope: str) -> None:
 
 def _out_message(err: OutputExistsError) -> str:
     """The library's message with the flag it came from and the flag that would help."""
-    message = f"--out {err}"
+    text = str(err)
+    message = text if text.startswith("--out ") else f"--out {text}"  # rcopt.sweep's name it
     if err.reason == "not_empty":
         message += " Use --force to replace a folder rcopt wrote."
     return message
@@ -250,6 +252,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print(result.summary())
     if args.out is not None:
         print(f"wrote {write_simulation(result, args.out, force=args.force)}")
+    # the same verdict as rcopt design's (pipeline.MethodResult.verdict): exit 1 when the last
+    # trial's RMS error is above [ilc].converged_ratio of the first's
+    limit = spec.ilc.converged_ratio
+    ratio = float(result.rms_rad[-1] / result.rms_rad[0]) if result.n_trials > 1 else None
+    if ratio is not None and not ratio <= limit:
+        print(f"rcopt simulate: learning NOT converged: {spec.source}: last / first trial's "
+              f"RMS error = {ratio:.3g} after {result.n_trials} trials; [ilc].converged_ratio "
+              f"= {limit:g} is the goal (more --iterations, or the learning gains)",
+              file=sys.stderr)
+        return 1
     return 0
 
 
@@ -423,6 +435,7 @@ def _design_with(args: argparse.Namespace, worker: Worker) -> int:
         progress=lambda event: stage(event.line()),
         worker=worker,
         while_certifying=draw,
+        **({"heartbeat_s": None} if args.quiet else {}),
     )
     t0 = time.perf_counter()
     if not figures:
@@ -488,13 +501,11 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from rcopt._validation import check_scalar
     from rcopt.sweep import SweepSettings, require_set, run_sweep, write_sweep_outputs
 
-    check_scalar("--samples", args.samples, integer=True, positive=True)
+    _check_count("--samples", args.samples)
     for flag in ("--search-starts", "--search-rounds"):
-        check_scalar(flag, getattr(args, flag[2:].replace("-", "_")), integer=True,
-                     nonnegative=True)
+        _check_count(flag, getattr(args, flag[2:].replace("-", "_")), minimum=0)
     _check_count("--iterations", args.iterations)
     _check_count("--workers", args.workers)
     spec = _load(args)

@@ -55,7 +55,13 @@ from rcopt.problem import PLACEMENTS, SPLINE_METHODS, ProblemSpec
 from rcopt.robot import RobotModel
 from rcopt.simulation import SimulationResult, simulate
 from rcopt.splines import Trajectory, TrajectoryMetrics, trajectory_metrics
-from rcopt.trajectory import DesignObjective, ReferenceDesign, SolverStats, design_reference
+from rcopt.trajectory import (
+    HEARTBEAT_S,
+    DesignObjective,
+    ReferenceDesign,
+    SolverStats,
+    design_reference,
+)
 from rcopt.trial import TrialSetup, trial_setup
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -628,13 +634,24 @@ def _certificate_reads_the_reference(spec: ProblemSpec, scope: str) -> bool:
     bounds of the plant's gain LMI). Only for the scope ``"nominal"`` without either setting is
     the certificate of ``setup=None`` (the file's duration) the one of every method's trial,
     so that it can be computed before the best method is known. A URDF arm's
-    (:func:`rcopt.certificate.certify_urdf`) reads no trial: its learning bound is the
-    symbol's, which covers every horizon, and its decay LMI has no input bounds.
+    (:func:`rcopt.certificate.certify_urdf`) reads the trial's horizon only where a Q-filter
+    or delta >= 2 makes the finite-horizon lifted bound decide (:func:`_urdf_reads_the_horizon`),
+    and that horizon is the file's unless ``[design].free_duration`` is on; its decay LMI has
+    no input bounds. An ``[ilc].law`` other than ``"pd"`` reads the trial for either arm
+    (:func:`rcopt.law_comparison.law_conditions`: the law's conditions on its reference).
     """
-    if spec.robot.is_urdf:
-        return False
     free = spec.path is not None and spec.design.free_duration
+    if spec.robot.is_urdf:
+        return spec.ilc.law != "pd" or (free and _urdf_reads_the_horizon(spec))
     return free or spec.controller.torque_limit is not None or scope != "nominal"
+
+
+def _urdf_reads_the_horizon(spec: ProblemSpec) -> bool:
+    """Whether a URDF arm's certificate depends on the trial's duration: with a Q-filter or
+    delta = round(Delta / h) >= 2 its learning law is decided by the lifted bound on the
+    trial's N = T / h samples; otherwise by the symbol bound, which covers every horizon."""
+    delta = int(round(spec.ilc.Delta_s / spec.simulation.sample_time_s))
+    return spec.ilc.q_filter_cutoff_hz is not None or delta >= 2
 
 
 def _check_methods(spec: ProblemSpec, methods: Sequence[str] | None, placement: str) -> list[str]:
@@ -678,7 +695,7 @@ URDF_FALLBACK_STATUSES = (
 
 
 def _design_reference(
-    spec: ProblemSpec, method: str, placement: str
+    spec: ProblemSpec, method: str, placement: str, heartbeat_s: float | None = HEARTBEAT_S
 ) -> tuple[ReferenceDesign, str]:
     """The reference of one method, and why the design NLP's was not used where it exists.
 
@@ -695,9 +712,11 @@ def _design_reference(
         return design_reference(spec, None if method == "rest_to_rest" else method,
                                 placement=placement, solve=False), ""
     if not spec.robot.is_urdf:
-        return design_reference(spec, method, placement=placement), ""
+        return design_reference(spec, method, placement=placement,
+                                heartbeat_s=heartbeat_s), ""
     try:
-        return design_reference(spec, method, placement=placement), ""
+        return design_reference(spec, method, placement=placement,
+                                heartbeat_s=heartbeat_s), ""
     except SolverError as err:
         if err.status not in URDF_FALLBACK_STATUSES:
             raise
@@ -716,17 +735,18 @@ def _certify(
     is :func:`rcopt.certificate.certify_urdf`'s, the one ``rcopt verify`` gives, over the task's
     joint box (:func:`rcopt.box_certificate.task_joint_box`: the joint range of the path's
     inverse kinematics with a margin; :func:`_stay_in_box` checks the trials stay in it) for a
-    ``[path]``, else over the URDF's; it reads no trial (``setup`` and ``robustness`` do not
-    enter); with an
-    ``[ilc].law`` other than ``"pd"`` that law's own conditions
-    (:func:`rcopt.law_comparison.law_conditions`) must hold too, as ``rcopt verify`` has it.
+    ``[path]``, else over the URDF's; of ``setup`` it reads the duration only, the horizon of
+    the lifted bound with a Q-filter or delta >= 2 (:func:`_urdf_reads_the_horizon`), and
+    ``robustness`` does not enter; with an ``[ilc].law`` other than ``"pd"`` that law's own
+    conditions (:func:`rcopt.law_comparison.law_conditions`, on ``setup``'s trial) must hold
+    too, as ``rcopt verify`` has it.
     None and the reason when a URDF arm's certificate refuses the file (an
     :class:`InputError`).
     """
     if spec.robot.is_urdf:
         try:
             joints = None if spec.path is None else task_joint_box(spec)
-            box = certify_urdf(spec, scope=scope, box=joints)
+            box = certify_urdf(spec, scope=scope, box=joints, setup=setup)
         except InputError as err:
             return None, " ".join(str(err).split())
         if spec.ilc.law != "pd":
@@ -837,6 +857,7 @@ def design(
     laws: Sequence[str] | None = None,
     worker: Worker | None = None,
     while_certifying: Callable[[DesignResult], object] | None = None,
+    heartbeat_s: float | None = HEARTBEAT_S,
 ) -> DesignResult:
     """Run the whole design of a problem: references, trials, certificate and C package.
 
@@ -887,7 +908,8 @@ def design(
         the horizon, the reference's peaks for the plant's gain LMI, the torque for a limit),
         beside the codegen stage and the report's figures; for ``scope="nominal"`` without
         ``[design].free_duration`` and ``[controller].torque_limit``, and for a URDF arm
-        (whose certificate reads no trial), it starts before the first reference. The
+        with the ``"pd"`` law and no lifted bound on a designed duration (whose certificate
+        then reads no trial of a method), it starts before the first reference. The
         stage's ``elapsed_s`` is then its own wall time in the worker, so the stages' times
         add up to more than ``timings_s["total"]``; its message says so.
     while_certifying : callable, optional
@@ -895,6 +917,10 @@ def design(
         still be computed, with the result so far: a :class:`DesignResult` whose
         ``stability`` is None and whose ``stability_note`` says it is being computed
         (``rcopt design`` draws the report's figures then). Not called without a worker.
+    heartbeat_s : float or None
+        During a reference design NLP's IPOPT solve longer than this, one progress line on
+        stderr every ``heartbeat_s`` seconds (:func:`rcopt.trajectory.design_reference`);
+        None: silent (``rcopt design --quiet``).
 
     Returns
     -------
@@ -980,7 +1006,7 @@ def design(
         stage_s: dict[str, float] = {}
         emit("reference", method, "start")
         t0 = time.perf_counter()
-        ref, note = _design_reference(spec, method, placement)
+        ref, note = _design_reference(spec, method, placement, heartbeat_s)
         stage_s["reference"] = time.perf_counter() - t0
         emit("reference", method, "done", stage_s["reference"], _describe_design(ref, note))
         placements: dict[str, PlacementOutcome] = {}
@@ -1032,7 +1058,7 @@ def design(
     # its designed duration), the horizon of its reported trials and of the C package
     cert_setup = setups[best.method] if best else next(iter(setups.values()), None)
     if (early and cert_setup is not None and cert_setup.duration_s != spec.duration_s
-            and not spec.robot.is_urdf):  # a URDF arm's covers every horizon
+            and (not spec.robot.is_urdf or _urdf_reads_the_horizon(spec))):
         background = None  # not the horizon the early certificate covers: certify again
     if worker is not None and worker.alive and background is None:
         certify_beside(cert_setup)  # beside the law comparison and codegen stage

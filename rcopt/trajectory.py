@@ -43,6 +43,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -85,6 +87,7 @@ __all__ = [
     "timed_path",
     "design_reference",
     "reference_for",
+    "HEARTBEAT_S",
 ]
 
 
@@ -1400,17 +1403,31 @@ def _design_model(spec: ProblemSpec, method: str, rest_waypoint: tuple[int, ...]
 
 
 #: IPOPT's barrier parameter at the start of a tightening round with moving knots.
-_WARM_MU_INIT = 1e-4
+_WARM_MU_INIT = 1e-6
+
+#: How far IPOPT pushes the start of a tightening round into the bounds (``bound_push``,
+#: ``bound_frac`` and their ``slack_`` twins; IPOPT's default 1e-2), matched to the small
+#: barrier parameter so that the slacks of the active limits start near the last solution.
+_WARM_PUSH = 1e-6
 
 #: IPOPT's options for a tightening round with moving knots. The round starts from the last
-#: round's solution with a small barrier parameter, but with IPOPT's own initialisation of the
-#: slacks and multipliers (pushed 1e-2 into the bounds, least-squares multipliers). From the
-#: last multipliers with the slacks pushed only 1e-9 into the bounds (``warm_start_init_point``
-#: with barrier 1e-3, as before) the first steps were long and cut short (norm 1e5, alpha
-#: 1e-4), and a round took 50-135 iterations instead of 10-30, at times wandering off to
-#: another local optimum (docs/benchmarks.md, NLP section). With
+#: round's solution with a small barrier parameter and the slacks pushed only
+#: :data:`_WARM_PUSH` into the bounds, but with IPOPT's own initialisation of the
+#: multipliers (least squares). With barrier 1e-4 and IPOPT's default pushes (1e-2, as
+#: before 2026-12-17) a round took 9-31 iterations, with these 5-20, to the same designs
+#: (painting quintic 31 + 27 -> 20 + 10; welding quintic alone ends 3.0e-5 relative higher in J,
+#: a neighbouring optimum; docs/benchmarks.md, NLP section). From the last multipliers with the
+#: slacks pushed 1e-9 (``warm_start_init_point`` with barrier 1e-3, before 2026-12-16 22:00)
+#: the first steps were long and cut short (norm 1e5, alpha 1e-4), and a round took 50-135
+#: iterations, at times wandering off to another local optimum. With
 #: ``"ipopt.warm_start_init_point": "yes"`` here a round also starts from the last multipliers.
-_WARM_ROUND: dict[str, Any] = {"ipopt.mu_init": _WARM_MU_INIT}
+_WARM_ROUND: dict[str, Any] = {
+    "ipopt.mu_init": _WARM_MU_INIT,
+    "ipopt.bound_push": _WARM_PUSH,
+    "ipopt.bound_frac": _WARM_PUSH,
+    "ipopt.slack_bound_push": _WARM_PUSH,
+    "ipopt.slack_bound_frac": _WARM_PUSH,
+}
 
 #: Moving knots: the first solve has the extra limit points of the fixed placement it starts
 #: from switched on (``SolverStats.probes`` of that design), where the knots start. A
@@ -1434,6 +1451,17 @@ def _warm_multipliers() -> bool:
 #: tens of iterations, so SX does. (CasADi's JIT of the SX functions made no difference to
 #: the evaluations and took gcc tens of seconds: not used.)
 _NLP_EVALUATION = {"fixed": "mx", "free": "sx-blocks"}
+
+
+#: Moving knots: True sends the expanded NLP's objective and constraints through CasADi's
+#: common subexpression elimination (``casadi.cse``) before their derivatives are taken
+#: (painting quintic: 700 000 instead of 773 000 SX instructions in the derivative functions).
+#: Off by default: with it the derivatives differ in rounding, which changed IPOPT's path
+#: (welding quintic 175 instead of 116 iterations to another local optimum, J -2.6e-3
+#: relative; painting cubic 79 instead of 91 to the same J) for callbacks only about 10 %
+#: cheaper (docs/benchmarks.md, NLP section; ``benchmarks/design_nlp.py --variants
+#: default,cse``).
+_CSE_TERMS = False
 
 
 def _nlpsol(name: str, nlp: dict[str, Any], opts: dict[str, Any], *, free: bool) -> Any:
@@ -1471,6 +1499,8 @@ def _block_solver(
     ps = ca.SX.sym("p", p.numel())
     terms = ca.Function("design_nlp_terms", [x, p], [f, *g]).expand()
     out = terms(xs, ps)
+    if _CSE_TERMS:  # one node per distinct subexpression (the same values)
+        out = ca.cse(out)
     f_sx, g_sx = out[0], out[1:]
     lam_f = ca.SX.sym("lam_f")
     if "objective" not in derivatives:
@@ -1548,6 +1578,59 @@ def _design_nlp(
     return nlp
 
 
+#: Seconds between two lines of :func:`design_reference`'s heartbeat during a long IPOPT solve.
+HEARTBEAT_S = 10.0
+
+#: The shortest pause between two heartbeat lines (an interval of 0 prints at once, then so).
+_HEARTBEAT_MIN_S = 0.5
+
+
+class _Heartbeat:
+    """While the ``with`` block runs (an IPOPT solve), one line on stderr every ``interval_s``
+    seconds, from a daemon thread, in the style of rcopt's stage lines::
+
+        [reference quintic] ... IPOPT still running after 10 s (optimized placement, limit round 1)
+
+    Nothing is printed when the block ends first (a short solve), nor with ``interval_s``
+    None; ``interval_s = 0`` prints a line at once, then every :data:`_HEARTBEAT_MIN_S`. IPOPT
+    runs in CasADi's C++ with Python's lock released, so the thread gets to run meanwhile.
+    """
+
+    def __init__(self, method: str, detail: str, interval_s: float | None) -> None:
+        self.method, self.detail = method, detail
+        self.interval_s = interval_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t0 = 0.0
+
+    def __enter__(self) -> _Heartbeat:
+        if self.interval_s is not None:
+            self._t0 = time.perf_counter()
+            self._thread = threading.Thread(
+                target=self._run, name="rcopt-ipopt-heartbeat", daemon=True
+            )
+            self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        assert self.interval_s is not None
+        wait = max(self.interval_s, 0.0)
+        while not self._stop.wait(wait):
+            elapsed = time.perf_counter() - self._t0
+            print(
+                f"[reference {self.method}] ... IPOPT still running after {elapsed:.0f} s "
+                f"({self.detail})",
+                file=sys.stderr,
+                flush=True,
+            )
+            wait = max(self.interval_s, _HEARTBEAT_MIN_S)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+
+
 def _solve_design(
     model: _DesignModel,
     layout: KnotLayout,
@@ -1556,6 +1639,8 @@ def _solve_design(
     *,
     free_knots: bool,
     probes0: Sequence[tuple[int, float]] = (),
+    placement: str = "",
+    heartbeat_s: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, SolverStats]:
     """Solve the design NLP from (tau0, Q0); knot times free within their parts if asked.
 
@@ -1570,7 +1655,8 @@ def _solve_design(
     :data:`_START_PROBES`); where a limit is
     still exceeded in a segment that already has such a point, that joint's limit is scaled
     by ``(1 - 1e-3) / ratio``.
-    At most ``[design.solver].limit_rounds`` such rounds.
+    At most ``[design.solver].limit_rounds`` such rounds. Every ``heartbeat_s`` seconds of a
+    solve a line on stderr says it is still running (:class:`_Heartbeat`; None: silent).
     """
     spec = model.spec
     n = spec.n_joints
@@ -1587,7 +1673,9 @@ def _solve_design(
     iterations, wall, rounds = 0, 0.0, 0
     max_rounds = spec.design.solver.limit_rounds
     while True:
-        xopt, gval, st, w = nlp.solve(x, factors, probes, lam)
+        what = f"{placement} placement" + (f", limit round {rounds}" if rounds else "")
+        with _Heartbeat(model.method, what, heartbeat_s):
+            xopt, gval, st, w = nlp.solve(x, factors, probes, lam)
         iterations += int(st.get("iter_count", 0))
         wall += w
         success = bool(st.get("success", False))
@@ -1764,6 +1852,7 @@ def design_reference(
     solve: bool = True,
     raise_on_failure: bool = True,
     reuse: Sequence[ReferenceDesign] = (),
+    heartbeat_s: float | None = HEARTBEAT_S,
 ) -> ReferenceDesign:
     r"""Design the joint reference of a problem for one spline method and placement.
 
@@ -1822,6 +1911,10 @@ def design_reference(
         For ``placement="optimized"``: designs of the fixed placements already made for this
         problem and method (e.g. the one in use), taken as starting points instead of being
         solved again.
+    heartbeat_s : float or None
+        While an IPOPT solve runs longer than this, s, a line on stderr every ``heartbeat_s``
+        says it is still running (the optimized placement of a URDF arm can take minutes);
+        default :data:`HEARTBEAT_S`; None: silent. A shorter solve prints nothing.
 
     Returns
     -------
@@ -1892,7 +1985,8 @@ def design_reference(
                 start.solver.probes
             )
             tau0, Q0, sigma, stats = _solve_design(
-                model, layout, tau0, Q0, free_knots=free, probes0=probes0
+                model, layout, tau0, Q0, free_knots=free, probes0=probes0,
+                placement="optimized" if free else place, heartbeat_s=heartbeat_s,
             )
             if not stats.success and raise_on_failure:
                 if stats.status == "NonIpopt_Exception_Thrown":

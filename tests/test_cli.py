@@ -217,14 +217,36 @@ def test_simulate_has_force_and_replaces_only_its_own_folder(tmp_path, capsys):
     task.write_text(THREE_LINKS)
     out = tmp_path / "sim"
     args = ["simulate", "--task", str(task), "--no-progress", "--out", str(out)]
-    assert cli.main(args) == 0
+    # two trials do not reach [ilc].converged_ratio (exit 1); the outputs are written all the same
+    assert cli.main(args) == 1
     first = json.loads((out / "metrics.json").read_text())["rms_rad"]
     assert (out / MARKER).is_file()
     assert cli.main(args) == 2
     assert "Use --force" in capsys.readouterr().err
-    assert cli.main([*args, "--force"]) == 0
+    assert cli.main([*args, "--force"]) == 1
     assert json.loads((out / "metrics.json").read_text())["rms_rad"] == first  # the same run
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sim", "three.toml"]
+
+
+@pytest.mark.parametrize("iterations", [1, 2])
+def test_simulate_prints_each_trial_it_ran_once(tmp_path, capsys, iterations):
+    """One trial: one RMS line, no 'trial 1' twice and no last/first ratio of a trial with
+    itself; two trials: the first and the last, with their ratio."""
+    task = tmp_path / "three.toml"
+    task.write_text(THREE_LINKS)
+    args = ["simulate", "--task", str(task), "--no-progress", "--iterations", str(iterations)]
+    # exit 1 as rcopt design's verdict when the last trial is above [ilc].converged_ratio of the
+    # first (1.55 here); one trial is not judged
+    assert cli.main(args) == (0 if iterations == 1 else 1)
+    captured = capsys.readouterr()
+    assert ("learning NOT converged" in captured.err) is (iterations > 1)
+    assert ("[ilc].converged_ratio = 0.1" in captured.err) is (iterations > 1)
+    out = captured.out.splitlines()
+    rms = [line for line in out if line.startswith("RMS error trial")]
+    assert [line.split(":")[0] for line in rms] == [
+        f"RMS error trial {i}" for i in dict.fromkeys([1, iterations])]
+    assert any("ratio" in line for line in rms) is (iterations > 1)
+    assert out[0].startswith(f"task three_link: {iterations} trial{'s' * (iterations > 1)} of ")
 
 
 # --------------------------------------------------------------------------------------------
@@ -253,11 +275,12 @@ def test_design_exit_code_agrees_with_the_verdict(converged, certified, code, tm
     import rcopt.pipeline
     import rcopt.report
 
-    calls = []
+    calls, heartbeats = [], []
 
     def fake_design(spec, *, progress, **kwargs):
         progress(rcopt.pipeline.StageEvent(stage="model", method=None, state="start"))
         calls.append(spec.task.name)
+        heartbeats.append(kwargs.get("heartbeat_s", "default"))
         return _FakeDesign(converged, certified)
 
     monkeypatch.setattr(rcopt.pipeline, "design", fake_design)
@@ -272,6 +295,8 @@ def test_design_exit_code_agrees_with_the_verdict(converged, certified, code, tm
     assert cli.main(["design", "--task", "painting", "--out", str(out), "--quiet"]) == code
     captured = capsys.readouterr()
     assert captured.err == "" and captured.out.strip().splitlines()[-1] == str(out)
+    # --quiet silences the IPOPT heartbeat too (rcopt.trajectory.design_reference)
+    assert heartbeats == ["default", None]
 
 
 # --------------------------------------------------------------------------------------------
@@ -606,6 +631,11 @@ SWEEP_WORK = (*HEAVY, "rcopt.sweep.run_sweep")
      "rcopt sweep: error: --workers = 0; expected a whole number >= 1."),
     (["sweep", "--task", "painting_sweep", "--samples", "2", "--iterations", "0", "--out", "OUT"],
      "rcopt sweep: error: --iterations = 0; expected a whole number >= 1."),
+    # as the other counts (they said "expected a positive number", "a number >= 0")
+    (["sweep", "--task", "painting_sweep", "--samples", "0", "--out", "OUT"],
+     "rcopt sweep: error: --samples = 0; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--search-starts", "-1", "--out",
+      "OUT"], "rcopt sweep: error: --search-starts = -1; expected a whole number >= 0."),
     (["design", "--task", "painting", "--methods", "cubic,quintc", "--out", "OUT"],
      "rcopt design: error: --methods = 'cubic,quintc': 'quintc' is not a spline method; expected "
      "a comma-separated list of distinct spline methods from cubic, improved, quintic, "
@@ -698,3 +728,15 @@ def test_readme_command_table_shows_every_flag():
         if flags - shown:
             missing[name] = sorted(flags - shown)
     assert not missing, missing
+
+
+def test_out_message_names_the_flag_once():
+    """A library message that already names --out (rcopt.sweep's study folder) is not prefixed
+    again ('--out --out runs/x: holds another study', new-user trial); one that does not is."""
+    from rcopt.errors import OutputExistsError
+
+    study = OutputExistsError("--out runs/x: holds another study (differs in trials); ...")
+    assert cli._out_message(study).startswith("--out runs/x: holds another study")
+    plain = OutputExistsError("runs/y: exists and is not empty.", reason="not_empty")
+    assert cli._out_message(plain) == ("--out runs/y: exists and is not empty. Use --force to "
+                                       "replace a folder rcopt wrote.")

@@ -642,6 +642,41 @@ def test_moving_knot_rounds_start_from_the_last_solution(tmp_path, monkeypatch):
     assert rounds["new"] < rounds["previous"]
 
 
+@pytest.mark.slow
+def test_moving_knot_rounds_start_near_the_last_solution(tmp_path, monkeypatch):
+    # A tightening round with moving knots starts with barrier 1e-6 and the slacks pushed only
+    # 1e-6 into the bounds (_WARM_ROUND): the same design as with barrier 1e-4 and IPOPT's
+    # default pushes (1e-2, the options before), in fewer iterations of the rounds; both meet
+    # the limits on the dense grid. A round's NLP gets those options, the first solve not.
+    from rcopt import trajectory
+
+    assert trajectory._WARM_ROUND["ipopt.bound_push"] == trajectory._WARM_PUSH <= 1e-4
+    iters: list[tuple[bool, int]] = []
+    solve = trajectory._DesignNLP.solve
+
+    def recording(self, x0, factors, probes=(), lam=None):
+        out = solve(self, x0, factors, probes, lam)
+        if self.free_knots:
+            iters.append((self.warm, int(out[2]["iter_count"])))
+        return out
+
+    monkeypatch.setattr(trajectory._DesignNLP, "solve", recording)
+    spec = _tight_acceleration(tmp_path)
+    starts = [design_reference(spec, "improved", placement=p) for p in ("nonuniform", "uniform")]
+    designs, rounds = {}, {}
+    for name, options in (("new", trajectory._WARM_ROUND), ("before", {"ipopt.mu_init": 1e-4})):
+        monkeypatch.setattr(trajectory, "_WARM_ROUND", options)
+        iters.clear()
+        d = designs[name] = design_reference(spec, "improved", placement="optimized", reuse=starts)
+        assert d.solver.success and d.limits_met and d.solver.limit_rounds >= 1
+        assert [w for w, _ in iters] == [False] + [True] * d.solver.limit_rounds
+        rounds[name] = sum(n for w, n in iters if w)
+    new, before = designs["new"], designs["before"]
+    assert new.objective.total == pytest.approx(before.objective.total, rel=1e-7)
+    np.testing.assert_allclose(new.knot_times, before.knot_times, atol=1e-5)
+    assert rounds["new"] < rounds["before"]
+
+
 # ------------------------------------------------------------------------------------------
 # The design NLP of a URDF arm
 # ------------------------------------------------------------------------------------------
@@ -799,3 +834,50 @@ def test_optimized_design_is_that_of_casadis_own_derivatives(tmp_path, monkeypat
     assert new.objective.total == pytest.approx(old.objective.total, rel=1e-9)
     np.testing.assert_allclose(new.knot_times, old.knot_times, atol=1e-6)
     assert new.objective.max_waypoint_error_m < 1e-9
+
+
+def test_moving_knot_derivatives_with_common_subexpressions_eliminated(tmp_path, monkeypatch):
+    # With rcopt.trajectory._CSE_TERMS (off by default) the knot-moving NLP's expanded terms
+    # go through casadi.cse before their derivatives: fewer SX instructions, the same
+    # gradient, Jacobian and Hessian (to rounding) at a random point, extra limit points
+    # included.
+    trajectory, model, layout, q0 = _moving_knot_nlps(tmp_path, "quintic")
+    rng = np.random.default_rng(17)
+    out, size = {}, {}
+    for cse in (False, True):
+        monkeypatch.setattr(trajectory, "_CSE_TERMS", cse)
+        nlp = trajectory._DesignNLP(
+            model, layout, layout.t, q0, free_knots=True, probe_segments=[1, 4]
+        )
+        if not cse:
+            x = nlp.x0 + 1e-3 * rng.standard_normal(nlp.x0.size)
+            p = nlp.parameters([(1, 0.3), (4, 0.7)])
+            lam_g = rng.standard_normal(nlp.lbg0.size)
+        grad, jac, hess = (nlp.solver.get_function(k)
+                           for k in ("nlp_grad_f", "nlp_jac_g", "nlp_hess_l"))
+        out[cse] = [np.asarray(grad(x, p)[1]).ravel(), np.asarray(jac(x, p)[1].full()),
+                    np.asarray(hess(x, p, 0.7, lam_g).full())]
+        size[cse] = sum(f.n_instructions() for fns in nlp.derivatives.values() for f in fns)
+    assert size[True] < 0.97 * size[False]
+    for a, b in zip(out[True], out[False], strict=True):
+        assert a.shape == b.shape
+        assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(b)))
+
+
+def test_long_ipopt_solve_prints_a_heartbeat(tmp_path, capsys):
+    # While IPOPT runs longer than heartbeat_s a line on stderr says so (0 here: at once, so
+    # that the test needs no timing); nothing with None or an interval longer than the solve.
+    from rcopt.trajectory import HEARTBEAT_S
+
+    spec = load_problem(_small_painting(str(tmp_path)))
+    design_reference(spec, "cubic", placement="uniform", heartbeat_s=None)
+    design_reference(spec, "cubic", placement="uniform", heartbeat_s=1e6)
+    assert "still running" not in capsys.readouterr().err
+    d = design_reference(spec, "cubic", placement="uniform", heartbeat_s=0)
+    assert d.solver.success
+    err = capsys.readouterr().err
+    assert re.search(
+        r"^\[reference cubic\] \.\.\. IPOPT still running after \d+ s \(uniform placement\)$",
+        err, re.M,
+    ), err
+    assert design_reference.__kwdefaults__["heartbeat_s"] == HEARTBEAT_S == 10.0
