@@ -35,12 +35,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rcopt import _interrupt
+from rcopt._heartbeat import Heartbeat
 from rcopt._version import __version__
 from rcopt.errors import InputError, OutputExistsError, ProblemFileError, RcoptError
 
 if TYPE_CHECKING:  # pragma: no cover
     from rcopt._background import Worker
-    from rcopt.pipeline import DesignResult
+    from rcopt.pipeline import DesignResult, StageEvent
     from rcopt.problem import ProblemSpec
     from rcopt.report_figures import RenderedFigure
 
@@ -280,6 +281,14 @@ def _add_verify(p: argparse.ArgumentParser) -> None:
         help="also find the largest uniform mass error and payload with monotone learning "
         "(about 1.5 s; rcopt design always does)",
     )
+    p.add_argument(
+        "--box",
+        choices=("urdf", "task"),
+        default="urdf",
+        help="URDF arm: the joint box to certify over: the URDF's joint limits (default) or "
+        "the task's (the path's inverse kinematics +- 0.1 rad, as rcopt design; whether the "
+        "trials stay in it is checked by design, not by verify)",
+    )
 
 
 def _add_scope(p: argparse.ArgumentParser) -> None:
@@ -292,6 +301,17 @@ def _add_scope(p: argparse.ArgumentParser) -> None:
     )
 
 
+#: Seconds between two "still running" lines of a long rcopt design stage on stderr (a URDF
+#: arm's simulation or codegen takes tens of seconds; painting's stages a few: no line).
+DESIGN_HEARTBEAT_S = 15.0
+#: Seconds between two of rcopt verify's "still certifying" lines on stderr (a set-scope or a
+#: URDF arm's certificate takes minutes; a planar file's a few seconds: no line).
+VERIFY_HEARTBEAT_S = 15.0
+#: What each --scope certifies, in verify's progress lines.
+_VERIFY_SCOPES = {"plant": "the plant of the file", "nominal": "the nominal model",
+                  "set": "every plant of [uncertainty]"}
+
+
 def _cmd_verify(args: argparse.Namespace) -> int:
     spec = _load(args)
     if args.robustness and spec.robot.is_urdf:
@@ -299,6 +319,16 @@ def _cmd_verify(args: argparse.Namespace) -> int:
             f"--robustness with {spec.source}: [robot].urdf = {spec.robot.urdf!r}; the "
             "robustness margins (largest mass error and payload) are computed for planar "
             "arms; expected a planar arm's problem file, or leave --robustness out."
+        )
+    if args.box == "task" and not spec.robot.is_urdf:
+        raise InputError(
+            f"--box task with {spec.source}: a planar arm's certificate covers every "
+            "configuration already; expected a URDF arm's problem file, or leave --box out."
+        )
+    if args.box == "task" and spec.path is None:
+        raise InputError(
+            f"--box task with {spec.source}: no [path], so no task joint box (the path's "
+            "inverse kinematics); expected a problem file with a 3-D [path], or --box urdf."
         )
     _require_scope(spec, args.scope)
     if args.out is not None:
@@ -311,15 +341,25 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         figure = start_figure_worker()
     from rcopt.certificate import certify_problem, certify_urdf, write_verification
 
-    if spec.robot.is_urdf:  # over the URDF's joint box (docs/stability.md §7)
-        report = certify_urdf(spec, scope=args.scope)
-    else:
-        report = certify_problem(spec, scope=args.scope, robustness=args.robustness,
-                                 figure=figure or args.out is not None)
-        if spec.ilc.law != "pd":  # the law that runs decides (certificate.json's "law")
-            from rcopt.law_comparison import certify_law
+    what = _VERIFY_SCOPES[args.scope]
+    if args.scope == "set":  # minutes: say so before the work (the heartbeat follows)
+        print(f"rcopt verify: certifying {what} of {spec.source} (the set's LMIs take minutes "
+              "on 2 cores) ...", file=sys.stderr, flush=True)
+    with Heartbeat("rcopt verify: ... still certifying", f" ({what})", VERIFY_HEARTBEAT_S):
+        if spec.robot.is_urdf:  # over the URDF's or the task's joint box (docs/stability.md §7)
+            box = None
+            if args.box == "task":
+                from rcopt.box_certificate import task_joint_box
 
-            report = certify_law(report, spec)
+                box = task_joint_box(spec)
+            report = certify_urdf(spec, scope=args.scope, box=box)
+        else:
+            report = certify_problem(spec, scope=args.scope, robustness=args.robustness,
+                                     figure=figure or args.out is not None)
+            if spec.ilc.law != "pd":  # the law that runs decides (certificate.json's "law")
+                from rcopt.law_comparison import certify_law
+
+                report = certify_law(report, spec)
     _interrupt.raise_if_interrupted()
     print(report.summary())
     certified = report.certified
@@ -422,21 +462,37 @@ def _design_with(args: argparse.Namespace, worker: Worker) -> int:
         figures.extend(render_figures(so_far, worker=worker))
         drawn_s[0] = time.perf_counter() - t0
 
-    result = design(
-        spec,
-        methods=methods,
-        placement=args.placement,
-        iterations=args.iterations,
-        codegen=not args.no_codegen,
-        compare_placements=args.compare_placements,
-        scope=args.scope,
-        robustness=True,
-        laws=laws,
-        progress=lambda event: stage(event.line()),
-        worker=worker,
-        while_certifying=draw,
-        **({"heartbeat_s": None} if args.quiet else {}),
-    )
+    beat: list[Heartbeat] = []  # the running stage's "still running" line (one at a time)
+
+    def on_event(event: StageEvent) -> None:
+        while beat:
+            beat.pop().__exit__(None, None, None)
+        stage(event.line())
+        # the reference stage has IPOPT's own heartbeat (rcopt.trajectory)
+        if event.state == "start" and event.stage != "reference" and not args.quiet:
+            label = event.stage if event.method is None else f"{event.stage} {event.method}"
+            beat.append(Heartbeat(f"[{label}] ... still running", "",
+                                  DESIGN_HEARTBEAT_S).__enter__())
+
+    try:
+        result = design(
+            spec,
+            methods=methods,
+            placement=args.placement,
+            iterations=args.iterations,
+            codegen=not args.no_codegen,
+            compare_placements=args.compare_placements,
+            scope=args.scope,
+            robustness=True,
+            laws=laws,
+            progress=on_event,
+            worker=worker,
+            while_certifying=draw,
+            **({"heartbeat_s": None} if args.quiet else {}),
+        )
+    finally:
+        while beat:
+            beat.pop().__exit__(None, None, None)
     t0 = time.perf_counter()
     if not figures:
         stage("[report] ...")

@@ -740,3 +740,85 @@ def test_out_message_names_the_flag_once():
     plain = OutputExistsError("runs/y: exists and is not empty.", reason="not_empty")
     assert cli._out_message(plain) == ("--out runs/y: exists and is not empty. Use --force to "
                                        "replace a folder rcopt wrote.")
+
+
+def test_verify_says_it_is_still_certifying_during_long_work(monkeypatch, capsys):
+    """A set-scope verify says before its work that it takes minutes, and every
+    VERIFY_HEARTBEAT_S seconds that it is still working (it printed nothing for 5 minutes;
+    new-user trial). The certificate is replaced by a slow stand-in here."""
+    import time
+
+    import rcopt.certificate
+    from rcopt.errors import InputError
+
+    def slow(spec, **kwargs):
+        time.sleep(1.2)
+        raise InputError("stand-in certificate: stop here")
+
+    monkeypatch.setattr(rcopt.certificate, "certify_problem", slow)
+    monkeypatch.setattr(cli, "VERIFY_HEARTBEAT_S", 0.0)
+    assert cli.main(["verify", "--task", "painting_sweep", "--scope", "set"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("rcopt verify: certifying every plant of [uncertainty] of ")
+    beats = [line for line in err if line.startswith("rcopt verify: ... still certifying after")]
+    assert beats and all(line.endswith("s (every plant of [uncertainty])") for line in beats)
+    assert err[-1] == "rcopt verify: error: stand-in certificate: stop here"
+
+
+def test_a_long_design_stage_says_it_is_still_running(tmp_path, monkeypatch, capsys):
+    """Every DESIGN_HEARTBEAT_S seconds of a stage, '[stage method] ... still running after N
+    s' on stderr (a URDF arm's 35 s stages were silent; new-user trial); none after the stage
+    is done, none with --quiet."""
+    import time
+
+    import rcopt.pipeline
+    import rcopt.report
+
+    def fake_design(spec, *, progress, **kwargs):
+        ev = rcopt.pipeline.StageEvent
+        progress(ev(stage="simulation", method="quintic", state="start"))
+        time.sleep(1.2)
+        progress(ev(stage="simulation", method="quintic", state="done", elapsed_s=1.2))
+        time.sleep(0.8)
+        return _FakeDesign(True, True)
+
+    monkeypatch.setattr(rcopt.pipeline, "design", fake_design)
+    monkeypatch.setattr(rcopt.report, "write_report",
+                        lambda result, out, force, worker, figures: Path(out))
+    monkeypatch.setattr(cli, "DESIGN_HEARTBEAT_S", 0.0)
+    assert cli.main(["design", "--task", "painting", "--out", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    done = err.index("[simulation quintic] done in 1.20 s")
+    beats = [i for i, line in enumerate(err)
+             if line.startswith("[simulation quintic] ... still running after ")]
+    assert beats and max(beats) < done
+    assert cli.main(["design", "--task", "painting", "--out", str(tmp_path / "q"),
+                     "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_verify_box_task_certifies_a_urdf_arm_over_the_task_joint_box(monkeypatch, capsys):
+    """--box task: the URDF arm's certificate over rcopt.box_certificate.task_joint_box (as
+    rcopt design), not the URDF's whole box (which refuses ur5_painting; new-user trial);
+    refused at once for a planar arm."""
+    import rcopt.certificate
+    from rcopt.box_certificate import task_joint_box
+    from rcopt.errors import InputError
+    from rcopt.problem import load_problem, resolve_task
+
+    seen = []
+
+    def fake(spec, *, scope, box=None, setup=None):
+        seen.append(box)
+        raise InputError("stand-in certificate: stop here")
+
+    monkeypatch.setattr(rcopt.certificate, "certify_urdf", fake)
+    assert cli.main(["verify", "--task", "ur5_painting", "--box", "task"]) == 2
+    assert cli.main(["verify", "--task", "ur5_painting"]) == 2
+    want = task_joint_box(load_problem(resolve_task("ur5_painting")))
+    assert seen[1] is None and seen[0] is not None
+    assert (seen[0].lower, seen[0].upper, seen[0].label) == (want.lower, want.upper, want.label)
+    capsys.readouterr()
+    assert cli.main(["verify", "--task", "painting", "--box", "task"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rcopt verify: error: --box task with ") and "planar arm" in err
