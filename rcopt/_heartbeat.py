@@ -34,6 +34,17 @@ class Heartbeat:
         :data:`MIN_INTERVAL_S`.
     name : str
         The thread's name.
+
+    Examples
+    --------
+    >>> import contextlib, io, time
+    >>> err = io.StringIO()
+    >>> with contextlib.redirect_stderr(err), Heartbeat("solving", " (an example)", 0.0):
+    ...     time.sleep(0.2)
+    >>> err.getvalue().splitlines()[0]
+    'solving after 0 s (an example)'
+    >>> with Heartbeat("silent", "", None):  # None: no thread, no line
+    ...     pass
     """
 
     def __init__(self, prefix: str, suffix: str, interval_s: float | None, *,
