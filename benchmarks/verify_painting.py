@@ -52,6 +52,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import resource
 import statistics
 import subprocess
@@ -100,14 +101,28 @@ def timed(cmd: list[str], tree: Path,
         return time.perf_counter() - t0, _child_cpu() - c0, proc
 
 
+#: With ``--no-out``: the command as issue 14 item 4 writes it (no folder, no figure).
+NO_OUT: list[bool] = [False]
+
+
+def _summary_without_times(text: str) -> str:
+    """The printed summary with its elapsed times taken out (they differ from run to run)."""
+    return re.sub(r"\d+(\.\d+)? s\b", "T s", text)
+
+
 def run_once(task: str, tree: Path, cache: Path) -> tuple[float, float, int, dict]:
-    """Wall time, CPU time, exit code and certificate of one ``rcopt verify`` run."""
+    """Wall time, CPU time, exit code and certificate of one ``rcopt verify`` run (with
+    ``--no-out``, the certificate is the printed summary, times taken out)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "verify"
-        cmd = [sys.executable, "-m", "rcopt", "verify", "--task", task, "--out", str(out)]
+        cmd = [sys.executable, "-m", "rcopt", "verify", "--task", task]
+        if not NO_OUT[0]:
+            cmd += ["--out", str(out)]
         wall, cpu, proc = timed(cmd, tree, cache)
         cert = {}
-        if (out / "certificate.json").exists():
+        if NO_OUT[0]:
+            cert = {"summary": _summary_without_times(proc.stdout)}
+        elif (out / "certificate.json").exists():
             cert = json.loads((out / "certificate.json").read_text())
         if proc.returncode not in (0, 1):
             sys.stderr.write(proc.stderr)
@@ -216,7 +231,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "own (RCOPT_FIGURE_PROCESS=1), or in the verify process (=0)")
     parser.add_argument("--bytecode", action="store_true",
                         help="each tree's children keep their bytecode (PYTHONPYCACHEPREFIX)")
+    parser.add_argument("--no-out", action="store_true",
+                        help="run `rcopt verify --task T` without --out (no folder, no figure), "
+                        "the command of issue 14 item 4; the printed summaries are compared")
     args = parser.parse_args(argv)
+    NO_OUT[0] = args.no_out
     if args.no_sdp_cache:
         CHILD_ENV["RCOPT_SDP_CACHE"] = "0"
     if args.figure != "auto":
@@ -247,7 +266,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 certs[name] = cert
                 loads.append(os.getloadavg()[0])
         PYCACHE.clear()  # the folders go with ``caches``; the import times below compile
-    result: dict = {"command": f"rcopt verify --task {args.task} --out DIR",
+    result: dict = {"command": f"rcopt verify --task {args.task}"
+                    + ("" if args.no_out else " --out DIR"),
                     "warm_runs": args.repeat,
                     "sdp_cache": "off" if args.no_sdp_cache else "on",
                     "figure": args.figure,
@@ -275,8 +295,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         result["old_over_new_cpu_median"] = round(
             statistics.median(runs["old"]["cpu"]) / statistics.median(runs["new"]["cpu"]), 2
         )
-        result["max_rel_diff"] = compare(certs["old"], certs["new"])
-        result["max_rel_diff_cold"] = compare(cold_certs["old"], cold_certs["new"])
+        if args.no_out:  # the same printed certificate, digit for digit (times aside)
+            result["same_summary"] = certs["old"] == certs["new"]
+            result["same_summary_cold"] = cold_certs["old"] == cold_certs["new"]
+        else:
+            result["max_rel_diff"] = compare(certs["old"], certs["new"])
+            result["max_rel_diff_cold"] = compare(cold_certs["old"], cold_certs["new"])
     result.update(
         load_1min=[round(min(loads), 2), round(max(loads), 2)],
         python=platform.python_version(),
