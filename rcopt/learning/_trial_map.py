@@ -51,7 +51,7 @@ from rcopt._validation import check_choice
 from rcopt.errors import BuildError, CompilerNotFoundError, InputError
 
 __all__ = ["RolloutLike", "TrialPoint", "TrialMap", "LTVLinearisation", "TrialTape", "TapeGraph",
-           "accumulate"]
+           "accumulate", "buffered_call"]
 
 #: Flags for the derivative code (those of the rollout).
 CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
@@ -152,6 +152,26 @@ def accumulate(
         return levels[size]
 
     return level(int(n_steps))
+
+
+def buffered_call(buffers: threading.local, fun: ca.Function, args: list[np.ndarray]
+                  ) -> list[np.ndarray]:
+    """Call ``fun`` through CasADi's buffer interface (no DM conversion): ``args`` as
+    C-contiguous float arrays, each output a new numpy array, the transpose of its casadi
+    shape. The buffer (with the function's work vector) is made once per function in
+    ``buffers`` (one per thread) and reused."""
+    cache = buffers.__dict__
+    entry = cache.get(id(fun))
+    if entry is None or entry[0] is not fun:
+        entry = cache[id(fun)] = (fun, *fun.buffer())
+    _, buf, trigger = entry
+    for i, a in enumerate(args):
+        buf.set_arg(i, memoryview(a))
+    outs = [np.empty((fun.size2_out(i), fun.size1_out(i))) for i in range(fun.n_out())]
+    for i, o in enumerate(outs):
+        buf.set_res(i, memoryview(o))
+    trigger()
+    return outs
 
 
 def _split_at_tape(
@@ -938,18 +958,7 @@ class TrialMap:
 
         The buffer (with the function's work vector: megabytes for a trial at N = 6 000) is
         made once per function and thread and reused, rather than allocated per call."""
-        cache = self._buffers.__dict__
-        entry = cache.get(id(fun))
-        if entry is None or entry[0] is not fun:
-            entry = cache[id(fun)] = (fun, *fun.buffer())
-        _, buf, trigger = entry
-        for i, a in enumerate(args):
-            buf.set_arg(i, memoryview(a))
-        outs = [np.empty((fun.size2_out(i), fun.size1_out(i))) for i in range(fun.n_out())]
-        for i, o in enumerate(outs):
-            buf.set_res(i, memoryview(o))
-        trigger()
-        return outs
+        return buffered_call(self._buffers, fun, args)
 
     def error(self, point: TrialPoint, u_l: Any) -> np.ndarray:
         """e = F(u_l), shape (N + 1, n_joints), rad: one trial of the model's loop."""

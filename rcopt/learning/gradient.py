@@ -103,7 +103,13 @@ from rcopt._validation import check_choice, check_scalar
 from rcopt.errors import BuildError, CompilerNotFoundError, InputError
 from rcopt.learning._interface import TrialData, check_signal, operating_disturbance
 from rcopt.learning._operator import NormEstimate, inner, operator_norm
-from rcopt.learning._trial_map import SWEEP_CFLAGS, TrialMap, TrialPoint, accumulate
+from rcopt.learning._trial_map import (
+    SWEEP_CFLAGS,
+    TrialMap,
+    TrialPoint,
+    accumulate,
+    buffered_call,
+)
 from rcopt.learning.norm_optimal import NormOptimalGains, NormOptimalSolver
 
 __all__ = ["GradientState", "GradientILC", "InverseHessianSweep", "STEP_RULES"]
@@ -491,20 +497,9 @@ class GradientILC:
                      extra: list[np.ndarray]) -> list[np.ndarray]:
         """One call of the update function through its buffer (made once per thread); the
         outputs as numpy arrays (signals (N + 1, n), scalars of shape (1, 1))."""
-        fun = self._update_function
-        local = self._buffers.__dict__
-        if "entry" not in local:
-            local["entry"] = fun.buffer()
-        buf, trigger = local["entry"]
         args = [np.ascontiguousarray(a, dtype=float) for a in
                 (pt.x0, np.hstack((u, pt.d)), pt.stages, pt.params, e, *extra)]
-        for i, a in enumerate(args):
-            buf.set_arg(i, memoryview(a))
-        outs = [np.empty((fun.size2_out(i), fun.size1_out(i))) for i in range(fun.n_out())]
-        for i, o in enumerate(outs):
-            buf.set_res(i, memoryview(o))
-        trigger()
-        return outs
+        return buffered_call(self._buffers, self._update_function, args)
 
     def _fused_update(self, state: GradientState, pt: TrialPoint, e: np.ndarray
                       ) -> GradientState:
@@ -525,8 +520,13 @@ class GradientILC:
             extra += [g_prev, z_prev if previous else zero,
                       state.direction if previous else zero, np.array(float(previous))]
         g, z, p, slope_, curvature_ = self._call_update(pt, u, e, extra)
-        slope, curvature = float(slope_[0, 0]), float(curvature_[0, 0])
-        zs = None if pre is None else z
+        return self._step(u, g, None if pre is None else z, p, gains, float(slope_[0, 0]),
+                          float(curvature_[0, 0]))
+
+    def _step(self, u: np.ndarray, g: np.ndarray, zs: np.ndarray | None, p: np.ndarray,
+              gains: NormOptimalGains | None, slope: float, curvature: float) -> GradientState:
+        """The exact line-search step along ``p`` from ``slope = <G^T e, p>`` and ``curvature
+        = ||G p||^2`` (``step_fraction`` of it), and the state it leaves."""
         if not curvature > 0.0 or not slope > 0.0:  # e is orthogonal to G's range: no step
             return GradientState(u_l=u, step_size=0.0, gradient=g, direction=p,
                                  preconditioned=zs, preconditioner_gains=gains,
@@ -577,15 +577,4 @@ class GradientILC:
             Gp = tm.jvp_at_states(pt, u, x, p)
         else:
             Gp = pre.jvp_from_gains(gains, p)
-        curvature = inner(Gp, Gp)
-        slope = inner(g, p)
-        if not curvature > 0.0 or not slope > 0.0:  # e is orthogonal to G's range: no step
-            return GradientState(u_l=u, step_size=0.0, gradient=g, direction=p,
-                                 preconditioned=zs, preconditioner_gains=gains,
-                                 predicted_decrease=0.0)
-        beta = self.step_fraction * slope / curvature
-        # ||e - beta G p||^2 = ||e||^2 - 2 beta <G^T e, p> + beta^2 ||G p||^2
-        decrease = 2.0 * beta * slope - beta**2 * curvature
-        return GradientState(u_l=u - beta * p, step_size=beta, gradient=g, direction=p,
-                             preconditioned=zs, preconditioner_gains=gains,
-                             predicted_decrease=decrease)
+        return self._step(u, g, zs, p, gains, inner(g, p), inner(Gp, Gp))
