@@ -47,6 +47,7 @@ from rcopt.learning.plant_symbol import (
     COVER_MARGIN_RAD,
     ConfigurationCover,
     every_configuration,
+    largest_proven_step,
     plant_symbol_condition,
     reference_cover,
 )
@@ -561,12 +562,16 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
         return _plant_not_analysed(name, "||I - G_p H^-1 G^T Q_e||_Q <= 1",
                                    "with S > 0 the law converges to a balance of error and "
                                    "input; the error-norm condition is not its property")
-    if name == "gradient" and law.step_rule != "norm":
-        return _plant_not_analysed(name, "||e_(i+1)|| <= ||e_i|| on the plant",
-                                   "the line-search step depends on each trial's error; the "
-                                   "plant condition is analysed for the fixed-step rule only")
+    if name == "gradient" and law.step_rule == "conjugate":
+        return _plant_not_analysed(
+            name, "||e_(i+1)|| <= ||e_i|| on the plant",
+            "the conjugate direction p_i = z_i + gamma_i p_(i-1) carries the earlier trials' "
+            "errors, so the update is not a map of e_i alone and no step bound covers it; "
+            "step_rule = 'line-search' with [ilc].max_step has a proven plant condition")
     check_choice("method", method, ("symbol", "lanczos"))
     check_choice("configurations", configurations, ("trial", "every"))
+    if name == "gradient" and law.step_rule == "line-search":
+        return _line_search_plant_condition(law, setup, configurations, t0)
     if method == "symbol":
         if name == "gradient":
             if step_size is None:
@@ -625,6 +630,54 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
             scope="plant of the file")
     return dataclasses.replace(conv, reason=f"{conv.reason}; {around}; "
                                f"{time.perf_counter() - t0:.3g} s")
+
+
+def _line_search_plant_condition(law: GradientILC, setup: TrialSetup, configurations: str,
+                                 t0: float) -> LawConvergence:
+    """The plant condition of the gradient law's line search: proven for every step in
+    (0, max_step] (:func:`rcopt.learning.plant_symbol.plant_symbol_analysis` with
+    ``step_range``; the preconditioned direction as the norm-optimal update with the step as
+    its fraction); without ``max_step`` not analysed, the reason naming the largest bound
+    that would be proven (:func:`rcopt.learning.plant_symbol.largest_proven_step`)."""
+    pre = law.preconditioner is not None
+    kind = "norm-optimal" if pre else "gradient"
+    cond = ("||e_(i+1)|| <= ||e_i|| on the plant for every step in (0, max_step] "
+            "(sup sigma < 1 - margin; frozen, long horizon)")
+    weights = {"q_e": law.preconditioner_q_e, "r": law.preconditioner_r} if pre else {}
+    cover = (_first_trial_in(trial_cover(setup), setup, (law.trial_map, law.point(None)))
+             if configurations == "trial" else every_configuration())
+    where = "H^-1 G^T e" if pre else "G^T e"
+    if law.max_step is None:
+        found = largest_proven_step(setup.spec, kind, configurations=cover, **weights)
+        hint = (f"set [ilc].max_step = {found.step:.4g} or 'auto' for a proven condition "
+                f"({found.reason})" if found.step is not None
+                else f"no step bound is proven either: {found.reason}")
+        return _plant_not_analysed(
+            "gradient", cond, "the line-search step depends on each trial's error and is not "
+            f"bounded (no [ilc].max_step); the condition is proven for every step along {where} "
+            f"in (0, max_step] at once: {hint}; {time.perf_counter() - t0:.3g} s in all")
+    if pre and not law.max_step < 2.0:
+        return _plant_not_analysed(
+            "gradient", cond, f"max_step = {law.max_step:g} along H^-1 G^T e: at a step "
+            "fraction of 2 the frozen model's own gain reaches 2 (not monotone on the model "
+            "either); expected max_step < 2 with the preconditioner")
+    opts: dict[str, Any] = (
+        {"relaxation": law.max_step, **weights, "s": 0.0} if pre else {"step_size": law.max_step})
+    sym = plant_symbol_condition(setup.spec, kind, configurations=cover, step_range=True,
+                                 **opts)
+    if sym.status == "not analysed":
+        return dataclasses.replace(sym, law="gradient", condition=cond)
+    reason = (f"each step cut to beta <= max_step = {law.max_step:.6g}"
+              + (" (the norm-optimal update with the step as its fraction: Q_e = "
+                 f"{np.ravel(law.preconditioner_q_e).tolist()}, R = "
+                 f"{np.ravel(law.preconditioner_r).tolist()}, S = 0)" if pre else "")
+              + f"; {sym.reason}")
+    if not sym.holds:
+        found = largest_proven_step(setup.spec, kind, configurations=cover, **weights)
+        if found.step is not None:
+            reason += f"; the largest bound proven: {found.step:.4g} ({found.reason})"
+    return dataclasses.replace(sym, law="gradient", condition=cond,
+                               reason=f"{reason}; {time.perf_counter() - t0:.3g} s in all")
 
 
 def certify_law(report: Any, spec: ProblemSpec, *, setup: TrialSetup | None = None,

@@ -735,6 +735,18 @@ class IlcSpec:
         "each-trial",
         choices=GRADIENT_ADJOINTS,
     )
+    max_step: float | str | None = _f(
+        "positive_or_auto",
+        "(N m)^2/rad^2 or -",
+        "law = 'gradient', step_rule = 'line-search': cut each step to beta <= max_step, which "
+        "makes the plant condition provable for every step (the condition is proven for "
+        "every step in (0, max_step] at once; docs/learning.md). A number: in (N m)^2/rad^2 "
+        "per unit error along G^T e, or a step fraction (-) with preconditioner = "
+        "'model-inverse'; 'auto': the largest step the plant condition proves, found once "
+        "before the trials (a few seconds); omit: no cut (the plant condition is then not "
+        "analysed).",
+        None,
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1224,6 +1236,11 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
         if kind == "int0+" and raw < 0:
             raise ctx.fail(key, raw, "a whole number >= 0")
         return int(raw)
+    if kind == "positive_or_auto":
+        if raw == "auto":
+            return raw
+        return _number(ctx, key, raw, "+", "a positive number (beta in (N m)^2/rad^2, a step "
+                       "fraction with preconditioner = 'model-inverse') or 'auto'")
     if kind == "str":
         if not isinstance(raw, str) or not raw.strip():
             raise ctx.fail(key, raw, "a non-empty string")
@@ -1519,6 +1536,14 @@ def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
             spec.ilc.preconditioner,
             "'none' with step_rule = 'norm', or step_rule = 'line-search' or 'conjugate' (the "
             "step along a preconditioned direction is the exact one on the model)",
+        )
+    if spec.ilc.max_step is not None and spec.ilc.step_rule != "line-search":
+        raise ctx.fail(
+            "[ilc].max_step",
+            spec.ilc.max_step,
+            f"no max_step with step_rule = {spec.ilc.step_rule!r}, or step_rule = "
+            "'line-search' (the 'norm' step is fixed; a 'conjugate' direction carries the "
+            "previous ones, which the step bound does not cover)",
         )
     if spec.ilc.adjoint_around == "first-trial" and spec.ilc.preconditioner == "none":
         raise ctx.fail(
@@ -2068,6 +2093,8 @@ def summarize(spec: ProblemSpec) -> str:
             + (f" (R {_fmt(il.preconditioner_weight)} 1/(N m)^2)"
                if il.preconditioner != "none" else "")
             + f", adjoint around {il.adjoint_around.replace('-', ' ')}"
+            + ("" if il.max_step is None else
+               f", each step cut to {il.max_step if il.max_step == 'auto' else f'{il.max_step:g}'}")
         )
     lines.append(
         f"simulation  RK4, h = {h:g} s, T = {spec.duration_s:g} s, {n_samples} samples per trial"

@@ -80,6 +80,7 @@ from rcopt.learning import (
     TrialData,
     TrialMap,
 )
+from rcopt.learning.plant_symbol import gradient_max_step
 from rcopt.observer import OBSERVER_FORMS, disturbance_observer
 from rcopt.problem import ProblemSpec
 from rcopt.robot import RobotModel
@@ -827,6 +828,11 @@ class SimulationResult:
     law_build_s: float = 0.0
     """Time to build (and on a cache miss compile) a model-based law's trial map and solver,
     s (0 for the PD law)."""
+    step_sizes: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    """The gradient law's step beta of each update, (n_trials - 1,) (empty for other laws)."""
+    steps_clamped: tuple[int, ...] = ()
+    """The updates (1-based: between trial i and i + 1) whose line-search step was cut to
+    ``[ilc].max_step``."""
 
     def metrics(self) -> dict[str, Any]:
         """A JSON-serialisable dict of the scalars and per-trial metrics."""
@@ -850,6 +856,8 @@ class SimulationResult:
             "observer_error_rms_Nm": self.observer_error_rms_Nm.tolist(),
             "observer_error_peak_Nm": self.observer_error_peak_Nm.tolist(),
             "rms_ratio_last_first": float(self.rms_rad[-1] / self.rms_rad[0]),
+            **({"step_size": self.step_sizes.tolist(), "steps_clamped": list(self.steps_clamped)}
+               if self.step_sizes.size else {}),
             "error_floor_rad": self.error_floor_rad,
             "floor_trial": self.floor_trial,
             "floor_reached": self.floor_reached,
@@ -883,7 +891,12 @@ class SimulationResult:
         ] + ([
             f"learning updates: median {np.median(self.update_s) * 1e3:.3g} ms "
             f"(law build {self.law_build_s:.2g} s)"
-        ] if self.law_build_s > 0 and self.update_s.size else []))
+        ] if self.law_build_s > 0 and self.update_s.size else []) + ([
+            f"steps cut to [ilc].max_step at {len(self.steps_clamped)} of "
+            f"{self.step_sizes.size} updates ("
+            + ", ".join(map(str, self.steps_clamped[:10]))
+            + (", ..." if len(self.steps_clamped) > 10 else "") + ")"
+        ] if self.steps_clamped else []))
 
 
     def _floor_line(self) -> str:
@@ -1090,11 +1103,13 @@ def learning_law(
     if name == "gradient":
         pre = (NormOptimalSolver(tm, backend=backend) if il.preconditioner == "model-inverse"
                else None)
+        max_step, note = gradient_max_step(setup.spec, *setup.reference_half[:2])
         return GradientILC(trial_map=tm, step_fraction=il.step_fraction,
                            norm_iterations=il.norm_iterations, step_rule=il.step_rule,
                            preconditioner=pre, preconditioner_r=np.asarray(
                                il.preconditioner_weight),
-                           adjoint_around=il.adjoint_around.replace("-", " "), **common)
+                           adjoint_around=il.adjoint_around.replace("-", " "),
+                           max_step=max_step, max_step_note=note, **common)
     relaxation = (il.relaxation if il.relaxation_final is None else RelaxationSchedule(
         initial=il.relaxation, final=il.relaxation_final, trials=il.relaxation_trials,
         kind=il.relaxation_schedule))
@@ -1279,6 +1294,7 @@ def simulate(
             law_build_s = time.perf_counter() - t_law
     paper_law = isinstance(law, AnticipatoryILC)  # the legacy call, (v, e, de)
     update_s: list[float] = []
+    steps: tuple[list[Any], list[bool]] = ([], [])  # the gradient law's beta and its cut
     lay = rollout.layout
     q_r_s = setup.q_r
     span = q_r_s.max(axis=0) - q_r_s.min(axis=0)
@@ -1325,6 +1341,8 @@ def simulate(
             per_step_ns=wall / (count * N) * 1e9,
             update_s=_frozen(update_s),
             law_build_s=law_build_s,
+            step_sizes=_frozen(np.array(steps[0] if steps[0] and None not in steps[0] else [])),
+            steps_clamped=tuple(i + 1 for i, c in enumerate(steps[1]) if c),
         )
 
     try:
@@ -1414,6 +1432,8 @@ def simulate(
                     v = law.update(v, TrialData(e=e, de=de, u_l=u_l,
                                                 tau_hat=sig[:, lay.signal("tau_hat")]))
                 update_s.append(time.perf_counter() - t_up)
+                steps[0].append(getattr(v, "step_size", None))
+                steps[1].append(bool(getattr(v, "clamped", False)))
     finally:
         bar.close()
     return finish(n_trials)

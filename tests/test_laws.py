@@ -147,6 +147,16 @@ def test_painting_and_painting_real_share_the_relaxation_schedule(painting):
      "'none'"),
     ("preconditioner_weight = 0", "[ilc].preconditioner_weight = 0",
      "expected 2 positive numbers in 1/(N m)^2"),
+    ('step_rule = "line-search"\nmax_step = -1', "[ilc].max_step = -1",
+     "expected a positive number (beta in (N m)^2/rad^2, a step fraction with preconditioner "
+     "= 'model-inverse') or 'auto'"),
+    ('step_rule = "line-search"\nmax_step = "automatic"', "[ilc].max_step = 'automatic'",
+     "expected a positive number (beta"),
+    ("max_step = 1e5", "[ilc].max_step = 100000.0",
+     "expected no max_step with step_rule = 'norm', or step_rule = 'line-search' (the 'norm' "
+     "step is fixed"),
+    ('step_rule = "conjugate"\nmax_step = "auto"', "[ilc].max_step = 'auto'",
+     "expected no max_step with step_rule = 'conjugate', or step_rule = 'line-search'"),
 ])
 def test_law_keys_are_validated_in_one_line(tmp_path, capsys, lines, key, expected):
     path = _variant(tmp_path, lines + "\n", without=SCHEDULE_KEYS)
@@ -857,3 +867,95 @@ def test_a_replay_that_differs_from_the_step_is_refused(painting, short, monkeyp
     monkeypatch.setattr(_trial_map, "_split_at_tape", wrong)
     law = _gradient_law(painting, short, step_rule="line-search")
     assert not law.trial_map.enable_tape() and not law._tape
+
+
+# -- the line search's step bound ([ilc].max_step) ---------------------------------------------
+
+
+def test_max_step_keys_build_the_law_and_the_default_does_not_cut(tmp_path, painting, short):
+    """[ilc].max_step reaches the GradientILC (a number as it is, "auto" as the largest step
+    the plant condition proves, named in the description); without it no step is cut and the
+    trials are the same as with a bound no step reaches, to the last bit."""
+    spec = load_problem(_variant(tmp_path, 'law = "gradient"\nstep_rule = "line-search"\n'
+                                 "max_step = 2e4\n"))
+    assert spec.ilc.max_step == 2e4
+    law = learning_law(dataclasses.replace(short, spec=spec), backend="vm")
+    assert law.max_step == 2e4 and "each step cut to beta <= 20000" in law.describe_gains()
+    auto = with_ilc(painting, law="gradient", step_rule="line-search", max_step="auto")
+    law = learning_law(dataclasses.replace(short, spec=auto), backend="vm")
+    assert law.max_step > 1e5 and "'auto': the largest step" in law.describe_gains()
+    assert learning_law(dataclasses.replace(short, spec=with_ilc(
+        painting, law="gradient", step_rule="line-search")), backend="vm").max_step is None
+    runs = []
+    for bound in (None, 1e300):
+        sp = with_ilc(painting, law="gradient", step_rule="line-search", max_step=bound)
+        runs.append(simulate(sp, setup=dataclasses.replace(short, spec=sp), iterations=4,
+                             progress=False, backend="vm"))
+    np.testing.assert_array_equal(runs[0].rms_rad, runs[1].rms_rad)
+    assert runs[0].steps_clamped == () and runs[0].step_sizes.size == 3
+    with pytest.raises(InputError, match="max_step = 1.0 with step_rule = 'conjugate'"):
+        dataclasses.replace(law, step_rule="conjugate", max_step=1.0)
+
+
+@pytest.mark.parametrize("pre", [False, True], ids=["euclidean", "model-inverse"])
+def test_clamped_steps_never_exceed_the_bound(painting, short, pre):
+    """With max_step the step is min(phi x the exact step, max_step): never above the bound,
+    cut where the exact step exceeds it (the state says so), the update u - beta p with the
+    cut beta, and the simulator lists the updates it cut."""
+    ch = dict(step_rule="line-search", **({"preconditioner": "model-inverse"} if pre else {}))
+    free = _gradient_law(painting, short, **ch)
+    rng = np.random.default_rng(31)
+    pt, _ = _point(free, rng)
+    e = 1e-3 * rng.standard_normal((free.n_samples, 2))
+    s0 = free.initial_state(free.n_samples)
+    exact = free.update(s0, _trial_data(e, s0.u_l, pt.d))
+    assert not exact.clamped and exact.exact_step == exact.step_size
+    bound = 0.4 * exact.step_size
+    cut = dataclasses.replace(free, max_step=bound)
+    got = cut.update(s0, _trial_data(e, s0.u_l, pt.d))
+    assert got.clamped and got.step_size == bound and got.exact_step == exact.step_size
+    np.testing.assert_allclose(got.u_l, -bound * exact.direction, rtol=0,
+                               atol=1e-12 * np.abs(bound * exact.direction).max())
+    loose = dataclasses.replace(free, max_step=2.0 * exact.step_size)
+    same = loose.update(s0, _trial_data(e, s0.u_l, pt.d))
+    assert not same.clamped
+    np.testing.assert_array_equal(same.u_l, exact.u_l)
+    spec = with_ilc(painting, law="gradient", max_step=bound, **ch)
+    sim = simulate(spec, setup=dataclasses.replace(short, spec=spec), iterations=4,
+                   progress=False, backend="vm")
+    assert np.all(sim.step_sizes <= bound) and sim.step_sizes.size == 3
+    assert set(sim.steps_clamped) == {i + 1 for i, b in enumerate(sim.step_sizes) if b == bound}
+    assert sim.steps_clamped and "steps cut to [ilc].max_step at" in sim.summary()
+    assert sim.metrics()["steps_clamped"] == list(sim.steps_clamped)
+
+
+@pytest.mark.parametrize("changes, status, words", [
+    (dict(step_rule="line-search"), "not analysed", "set [ilc].max_step = "),
+    (dict(step_rule="line-search", max_step="auto"), "proven (long-horizon symbol)",
+     "convexity"),
+    (dict(step_rule="line-search", max_step=1e7), "proven (long-horizon symbol)",
+     "the largest bound proven: "),
+    (dict(step_rule="line-search", preconditioner="model-inverse", max_step=1.5),
+     "proven (long-horizon symbol)", "the norm-optimal update with the step as its fraction"),
+    (dict(step_rule="line-search", preconditioner="model-inverse", max_step=2.5),
+     "not analysed", "expected max_step < 2"),
+    (dict(step_rule="conjugate"), "not analysed", "carries the earlier trials' errors"),
+], ids=["no-bound", "auto", "too-large", "pre-auto", "pre-too-large", "conjugate"])
+def test_the_line_search_plant_condition_with_and_without_a_step_bound(painting, short, changes,
+                                                                         status, words):
+    """plant_condition of the line search: proven for every step in (0, max_step] with a
+    bound ("auto": the largest proven), refused with a bound above it (and the largest
+    proven named), not analysed without one (the reason says how to get a proof) and for
+    conjugate directions."""
+    from rcopt.law_comparison import plant_condition
+
+    spec = with_ilc(painting, law="gradient", **changes)
+    setup = dataclasses.replace(short, spec=spec)
+    law = learning_law(setup, backend="vm")
+    cond = plant_condition(law, setup, backend="vm")
+    assert cond.status == status and words in cond.reason, cond.reason
+    assert cond.law == "gradient" and cond.scope == "plant of the file"
+    assert cond.holds == (changes.get("max_step") in ("auto", 1.5))
+    if cond.holds:
+        assert cond.value < cond.limit == 1.0 - 1e-3
+        assert cond.details.configurations.cos_range != (-1.0, 1.0)  # the trial's cover

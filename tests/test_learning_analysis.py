@@ -496,6 +496,94 @@ def test_the_joint_space_symbol_obeys_the_mode_bound(law, plant_scale, certified
         assert radius == pytest.approx(b.growth_per_trial, rel=2e-3)
 
 
+@pytest.mark.parametrize("law, plant_scale", [
+    ("gradient", (1.0, 1.1, 0.95, 1.0)), ("gradient", (0.8, 0.8, 0.8, 0.8)),
+    ("norm-optimal", (1.0, 1.2, 0.9, 1.1))])
+def test_every_step_below_a_proven_bound_contracts(law, plant_scale):
+    """The line search's step bound (plant_symbol_analysis(step_range=True)): on the coupled
+    2 x 2 symbol, f(beta) = ||L(beta)||_W at each frequency is convex in beta with f(0) = 1,
+    so at every intermediate step it lies below the interpolation 1 - t (1 - f(beta_max));
+    and the two ends of the gain's range (beta -> 0 and beta_max) bound sigma at every step
+    between, so the certificate's contraction holds at every step of (0, beta_max]."""
+    from rcopt.learning.plant_symbol import relative_symbol, relative_symbol_bound
+    from rcopt.plant_ilc import inertia_matrices, inertia_ratio_range
+
+    model = inertia_matrices([5.0, 3.0], [1.0, 1.0], [0.5, 0.5], [2.0, 5.0])
+    m1, m2, i1, i2 = plant_scale
+    plant = inertia_matrices([5.0 * m1, 3.0 * m2], [1.0, 1.0], [0.5, 0.5], [2.0 * i1, 5.0 * i2])
+    rr = inertia_ratio_range(model, [plant])
+    Mn, Mp = model[0] + model[1], plant[0] + plant[1]
+    lam = np.linalg.eigvalsh(Mn)[0]
+    w = np.concatenate([np.geomspace(0.05, np.pi / 1e-3, 200), [10.0, 271.0]])
+    eps = 1e-12
+    top = 1.5 * lam**2 / 0.01**2 if law == "gradient" else 1.5  # kappa = 1.5 at DC
+    ends = [(top / lam**2, None) if law == "gradient" else (top, eps * lam**2), (0.0, None)]
+    bounds = [relative_symbol_bound(**LOOP, rho_min=rr.rho_min, rho_max=rr.rho_max,
+                                    kappa_scale=k, kappa_floor=f, accuracy=1e-3)
+              for k, f in ends]
+    sup_sigma = max(b.upper for b in bounds)
+    assert all(b.stable for b in bounds) and sup_sigma < 1.0 - 1e-3
+
+    def symbol(t):
+        if law == "gradient":
+            return _frozen_joint_symbol(law, Mn, Mp, t * top, w)
+        return _frozen_joint_symbol(law, Mn, Mp, None, w, gfrac=t * top, eps=eps)
+
+    rho, P1, at_top = symbol(1.0)
+    f_top = np.array([np.linalg.norm(Lw, 2) for Lw, _, _ in at_top])
+    assert np.all(f_top < 1.0)
+    for t in (0.05, 0.25, 0.5, 0.8):
+        _, _, sym = symbol(t)
+        f = np.array([np.linalg.norm(Lw, 2) for Lw, _, _ in sym])
+        assert np.all(f <= 1.0 - t * (1.0 - f_top) + 1e-12)  # convexity, f(0) = 1
+        p = np.abs(P1) ** 2
+        k_w = t * top * p / lam**2 if law == "gradient" else t * top * p / (p + eps * lam**2)
+        for k, (Lw, _, A) in enumerate(sym):  # the certificate's share, at this step too
+            ev = np.linalg.eigvals(A).real
+            limit = 1.0 - (1.0 - sup_sigma) * k_w[k] * (2.0 - k_w[k]) * ev.min() / ev.max()
+            assert np.linalg.norm(Lw, 2) ** 2 <= limit + 1e-12, (t, w[k])
+        # sigma between the ends is below the larger end (monotone in the gain)
+        for r in rho:
+            kw = (dict(kappa_scale=t * top / lam**2, kappa_floor=None) if law == "gradient"
+                  else dict(kappa_scale=t * top, kappa_floor=eps * lam**2))
+            mid = relative_symbol(w, float(r), **kw, **LOOP)
+            lo_end = relative_symbol(w, float(r), kappa_scale=0.0, kappa_floor=None, **LOOP)
+            hi_kw = (dict(kappa_scale=top / lam**2, kappa_floor=None) if law == "gradient"
+                     else dict(kappa_scale=top, kappa_floor=eps * lam**2))
+            hi_end = relative_symbol(w, float(r), **hi_kw, **LOOP)
+            assert np.all(mid <= np.maximum(lo_end, hi_end) + 1e-12)
+            assert np.max(mid) <= sup_sigma + 1e-12
+
+
+def test_the_largest_proven_step_of_painting():
+    """largest_proven_step: the bound is proven for every step below it (its analysis holds
+    with step_range), a bound a little above the model's own limit is refused, and the range
+    condition is at least the fixed step's at every step of the range."""
+    from rcopt.learning.plant_symbol import (
+        STATUS,
+        largest_proven_step,
+        plant_symbol_analysis,
+        plant_symbol_condition,
+    )
+
+    spec = _painting()
+    b = largest_proven_step(spec, "gradient")
+    assert b.step is not None and 0.5 * b.limit < b.step < b.limit
+    assert b.analysis.holds and "every beta in (0, " in b.analysis.kappa_how
+    assert "convexity" in b.analysis.reason
+    over = plant_symbol_condition(spec, "gradient", step_size=1.05 * b.limit, step_range=True)
+    assert over.status == STATUS and not over.holds and "gain reaches 2" in over.reason
+    whole = b.analysis.bound.upper
+    for t in (0.01, 0.3, 1.0):
+        fixed = plant_symbol_analysis(spec, "gradient", step_size=t * b.step)
+        assert fixed.holds and fixed.bound.lower <= whole + 1e-12
+    with pytest.raises(InputError, match="expected step fractions in"):
+        plant_symbol_analysis(spec, "norm-optimal", relaxation=2.0, r=1e-10)
+    # a plant 8 x the model: no step along the model's adjoint is proven, however small
+    heavy = largest_proven_step(_painting(plant_scale=8.0), "gradient")
+    assert heavy.step is None and "however small" in heavy.reason
+
+
 def test_plant_symbol_condition_of_painting_certifies_and_refuses(tmp_path):
     """The file's plant with the norm-optimal schedule is certified (long-horizon symbol), a
     plant 0.4 x the model with the full step throughout is refused with the growth per trial

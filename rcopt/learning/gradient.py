@@ -64,10 +64,38 @@ z_{i-1}\rangle)`, :math:`z = H^{-1}g`). With :math:`G = G_1` and a unit step the
 the norm-optimal step: the preconditioner moves the ill-conditioning into H, and the law
 keeps what the gradient law adds, the adjoint and the exact step of the current trial.
 
+**Step bound** (``max_step``; the plant condition of the line search). On the plant the
+error of a step :math:`\beta` along the model's adjoint evolves, in the long-horizon
+frozen-loop picture of :mod:`rcopt.learning.plant_symbol`, by
+:math:`L(\beta) = I - \beta G_pG^*` (Euclidean) or :math:`I - \beta G_pH^{-1}G^*Q_e`
+(preconditioned: the norm-optimal update with Q_e = ``preconditioner_q_e``, R =
+``preconditioner_r``, S = 0 and the step as its step fraction). The line search's
+:math:`\beta_i` depends on each trial's error, so no fixed map describes it; but at each
+frequency :math:`\beta \mapsto \lVert L(\beta)\rVert_W` is convex (the norm of an affine
+function of beta, in the W-norm of the analysis, which does not depend on beta) and equals 1
+at :math:`\beta = 0`, so
+
+.. math::
+
+    \lVert L(\beta)\rVert_W \le 1 - \frac{\beta}{\beta_{\max}}
+    \bigl(1 - \lVert L(\beta_{\max})\rVert_W\bigr), \qquad 0 < \beta \le \beta_{\max}:
+
+a contraction proven at :math:`\beta_{\max}` holds, scaled, for every smaller step, whatever
+the trial chooses. The certificate's form of it (the relative symbol, sigma < 1 - margin for
+every step) takes the two ends of the gain's range, :math:`\beta \to 0` and
+:math:`\beta_{\max}` (:func:`~rcopt.learning.plant_symbol.plant_symbol_analysis` with
+``step_range``). ``max_step`` cuts each step to :math:`\min(\beta_i, \beta_{\max})`: still in
+:math:`(0, \phi\beta_i^*]`, so still monotone on the model's linearisation, and now covered on
+the plant; :func:`~rcopt.learning.plant_symbol.largest_proven_step` finds the largest
+:math:`\beta_{\max}` the condition proves (``[ilc].max_step = "auto"``). The conjugate rule is
+not covered: its direction :math:`p_i = z_i + \gamma_ip_{i-1}` carries the earlier trials'
+errors, so its update is not a map of :math:`e_i` alone, and ``max_step`` is refused with it.
+
 **In the problem file** (docs/problem-format.md): ``[ilc].step_rule`` is :attr:`step_rule`,
 ``preconditioner = "model-inverse"`` a :class:`~rcopt.learning.NormOptimalSolver` on the same
 trial map with Q_e = 1 and R = ``preconditioner_weight``, ``adjoint_around = "each-trial" |
-"first-trial"`` :attr:`adjoint_around` (:func:`rcopt.simulation.learning_law`).
+"first-trial"`` :attr:`adjoint_around`, ``max_step`` (a number or ``"auto"``)
+:attr:`max_step` (:func:`rcopt.simulation.learning_law`).
 
 **Cost of an update.** Around each trial the whole update is one compiled CasADi function
 (:meth:`GradientILC._build_update`): the model's trial by a forward sweep that keeps a tape of
@@ -250,6 +278,11 @@ class GradientState:
     predicted_decrease: float | None = None
     """||e_i||^2 - ||e_i - beta G p||^2, the decrease of the squared error the model's
     linearisation predicts for the last update, rad^2 (line-search rules)."""
+    clamped: bool = False
+    """The last update's step was the line search's exact step cut to
+    :attr:`GradientILC.max_step`."""
+    exact_step: float | None = None
+    """phi times the exact step of the last update before the cut (line-search rules)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -304,6 +337,15 @@ class GradientILC:
     """Q_e of the preconditioner, per joint, 1/rad^2."""
     preconditioner_r: Any = 1e-10
     """R of the preconditioner, per joint, 1/(N m)^2 (> 0)."""
+    max_step: float | None = None
+    r"""With ``step_rule = "line-search"``: each step is cut to
+    :math:`eta_i \le eta_{\max}` (``None``: not cut, as before), in (N m)^2/rad^2 per unit
+    error along G^T e, dimensionless (the norm-optimal step fraction) along H^-1 G^T e. The
+    plant condition is proven for every step in :math:`(0, eta_{\max}]` at once (module
+    docstring, "Step bound"), so the cut makes the line search's plant condition provable."""
+    max_step_note: str = ""
+    """Where :attr:`max_step` comes from, for :meth:`describe_gains` (e.g. the largest step
+    the plant condition proves)."""
     norm_iterations: int = 30
     """Most power iterations for ||G||_2."""
     use_measured_disturbance: bool = True
@@ -329,6 +371,14 @@ class GradientILC:
             )
         check_choice("step_rule", self.step_rule, STEP_RULES)
         check_choice("adjoint_around", self.adjoint_around, ("each trial", "first trial"))
+        if self.max_step is not None:
+            check_scalar("max_step", self.max_step, positive=True)
+            if self.step_rule != "line-search":
+                raise InputError(
+                    f"max_step = {self.max_step!r} with step_rule = {self.step_rule!r}; expected "
+                    "step_rule = 'line-search' (the 'norm' step is fixed; a 'conjugate' "
+                    "direction carries the previous ones, which the step bound does not cover)."
+                )
         if self.adjoint_around == "first trial" and self.preconditioner is None:
             raise InputError("adjoint_around = 'first trial' without a preconditioner; "
                              "expected a NormOptimalSolver (it stores the linearisation).")
@@ -399,6 +449,10 @@ class GradientILC:
             if self.preconditioner is not None:
                 rule += (", preconditioned by H = G^T Q_e G + R of the first trial (R = "
                          f"{np.asarray(self.preconditioner_r, dtype=float).tolist()})")
+            if self.max_step is not None:
+                unit = "" if self.preconditioner is not None else " (N m)^2/rad^2"
+                rule += f", each step cut to beta <= {self.max_step:.6g}{unit}" + (
+                    f" ({self.max_step_note})" if self.max_step_note else "")
         return f"gradient law on the model's adjoint around {around}, {rule}"
 
     def update(self, state: GradientState, trial: TrialData) -> GradientState:
@@ -531,12 +585,16 @@ class GradientILC:
             return GradientState(u_l=u, step_size=0.0, gradient=g, direction=p,
                                  preconditioned=zs, preconditioner_gains=gains,
                                  predicted_decrease=0.0)
-        beta = self.step_fraction * slope / curvature
+        exact = self.step_fraction * slope / curvature
+        # the step bound of the plant condition (module docstring, "Step bound")
+        clamped = self.max_step is not None and exact > self.max_step
+        beta = float(self.max_step) if clamped else exact
         # ||e - beta G p||^2 = ||e||^2 - 2 beta <G^T e, p> + beta^2 ||G p||^2
         decrease = 2.0 * beta * slope - beta**2 * curvature
         return GradientState(u_l=u - beta * p, step_size=beta, gradient=g, direction=p,
                              preconditioned=zs, preconditioner_gains=gains,
-                             predicted_decrease=decrease)
+                             predicted_decrease=decrease, clamped=bool(clamped),
+                             exact_step=exact)
 
     def _line_search_update(self, state: GradientState, pt: TrialPoint, e: np.ndarray
                             ) -> GradientState:

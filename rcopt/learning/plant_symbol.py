@@ -162,6 +162,9 @@ __all__ = [
     "relative_symbol_bound",
     "plant_symbol_analysis",
     "plant_symbol_condition",
+    "ProvenStep",
+    "largest_proven_step",
+    "gradient_max_step",
 ]
 
 #: The status of a condition proven by the long-horizon symbol (it is not the finite trial's).
@@ -685,7 +688,10 @@ def relative_symbol_bound(
     kappa_scale, kappa_floor : float
         The gain :math:`\kappa_\omega` = ``kappa_scale |P_1|^2`` (gradient: beta /
         lambda_min(M_n)^2) or ``kappa_scale |P_1|^2 / (|P_1|^2 + kappa_floor)`` (norm-optimal:
-        the step fraction g and (r/q) lambda_min(M_n)^2).
+        the step fraction g and (r/q) lambda_min(M_n)^2). ``kappa_scale = 0`` is the limit of
+        vanishing steps, :math:`\sigma = 1 - \mathrm{Re}\,\Delta_\rho` (the end
+        :math:`\beta \to 0` of a range of steps, :func:`plant_symbol_analysis`'s
+        ``step_range``).
     accuracy, decide_at, max_cells
         As :func:`rcopt.plant_ilc.symbol_bound`.
     slack : float
@@ -709,7 +715,7 @@ def relative_symbol_bound(
     t0 = time.perf_counter()
     h = check_scalar("sample_time_s", sample_time_s, positive=True)
     tol = check_scalar("accuracy", accuracy, positive=True)
-    k_scale = check_scalar("kappa_scale", kappa_scale, positive=True)
+    k_scale = check_scalar("kappa_scale", kappa_scale, nonnegative=True)
     k_floor = None if kappa_floor is None else check_scalar("kappa_floor", kappa_floor,
                                                             positive=True)
     r_lo = check_scalar("rho_min", rho_min, positive=True)
@@ -840,6 +846,7 @@ def plant_symbol_analysis(
     margin: float = 1e-3,
     accuracy: float = 1e-4,
     slack: float = 0.1,
+    step_range: bool = False,
 ) -> PlantSymbolAnalysis:
     r"""Prove the long-horizon plant condition :math:`s < 1 - \text{margin}` of a model-based law.
 
@@ -854,7 +861,9 @@ def plant_symbol_analysis(
     q_e, r, s : array_like, shape (n,)
         The norm-optimal weights (uniform over the joints, S = 0).
     relaxation : float or sequence of float
-        The norm-optimal step fractions; kappa is their largest.
+        The norm-optimal step fractions in (0, 2) (the law's own are in (0, 1]; the
+        preconditioned line search of :class:`~rcopt.learning.GradientILC` is this update
+        with its step as the fraction); kappa is their largest.
     scope : str
         One of :data:`rcopt.plant_ilc.SCOPES`.
     configurations : ConfigurationCover, optional
@@ -868,6 +877,20 @@ def plant_symbol_analysis(
     slack : float
         As :func:`relative_symbol_bound`: the bound is refined to within
         ``max(accuracy, slack (1 - margin - attained))`` of the attained value.
+    step_range : bool
+        Prove the condition for **every** step in (0, ``step_size``] (gradient) or every step
+        fraction in (0, max ``relaxation``] (norm-optimal): the condition of a line search
+        whose step is clamped to that bound (:attr:`rcopt.learning.GradientILC.max_step`).
+        The gain :math:`\kappa_\omega` is proportional to the step, so its range is
+        :math:`[0, \kappa_{\max}]` and, sigma being monotone in it at each (omega, rho), the
+        two ends bound every step between: the end :math:`\beta \to 0`
+        (:math:`\sigma = 1 - \mathrm{Re}\,\Delta_\rho`) and the largest step at the
+        smallest :math:`\lambda_{\min}(M_n)`. (Convexity says the same without the margin:
+        at each frequency :math:`\beta \mapsto \lVert I - \beta G_pG^*\rVert_W` is
+        convex, a norm of an affine function of beta in a norm that does not depend on beta,
+        and 1 at beta = 0, so :math:`\lVert L(\beta)\rVert_W \le 1 - (\beta/\beta_{\max})
+        (1 - \lVert L(\beta_{\max})\rVert_W)`: no step below a proven one lets the error
+        grow; the end beta -> 0 adds that the plant keeps ``margin`` of the model's learning.)
 
     Returns
     -------
@@ -903,9 +926,11 @@ def plant_symbol_analysis(
             raise InputError("plant_symbol_analysis(law='gradient') needs step_size (beta).")
         beta = check_scalar("step_size", step_size, positive=True)
         gb = model_gain_bound(**gains, sample_time_s=h, accuracy=acc)
-        ends = [(beta / lam_lo**2, None), (beta / lam_hi**2, None)]
+        ends = [(beta / lam_lo**2, None),
+                (0.0, None) if step_range else (beta / lam_hi**2, None)]
         kappa = beta * gb.upper**2 / lam_lo**2
-        how = (f"kappa_omega = beta |P_1|^2 / lambda_min(M_n)^2, beta = {beta:.6g}, "
+        steps = f"every beta in (0, {beta:.6g}]" if step_range else f"beta = {beta:.6g}"
+        how = (f"kappa_omega = beta |P_1|^2 / lambda_min(M_n)^2, {steps}, "
                f"lambda_min in [{lam_lo:.6g}, {lam_hi:.6g}] over {where_c}; its "
                f"largest value beta sup|P_1|^2 / lambda_min^2 <= {kappa:.6g} (the frozen "
                f"model's beta ||G||^2; sup|P_1| <= {gb.upper:.6g} proven)")
@@ -922,14 +947,17 @@ def plant_symbol_analysis(
             return not_analysed(f"r = {rv!r}: the W-norm of the analysis needs R > 0")
         gs = np.atleast_1d(np.asarray(getattr(relaxation, "fractions", relaxation),
                                       dtype=float)).ravel()
-        if gs.size == 0 or not np.all((gs > 0) & (gs <= 1)):
-            raise InputError(f"relaxation = {relaxation!r}; expected step fractions in (0, 1].")
+        if gs.size == 0 or not np.all((gs > 0) & (gs < 2)):
+            raise InputError(f"relaxation = {relaxation!r}; expected step fractions in (0, 2) "
+                             "(the law's own in (0, 1]).")
         eps = rv / qv
-        ends = [(float(gs.max()), eps * lam_lo**2), (float(gs.min()), eps * lam_hi**2)]
+        ends = [(float(gs.max()), eps * lam_lo**2),
+                (0.0, None) if step_range else (float(gs.min()), eps * lam_hi**2)]
         kappa = float(gs.max())
-        how = (f"kappa_omega = g |P_1|^2 / (|P_1|^2 + (r/q) lambda_min(M_n)^2), g in "
-               f"[{gs.min():g}, {gs.max():g}] (the step fractions used), r/q = {eps:.3g}, "
-               f"lambda_min in [{lam_lo:.6g}, {lam_hi:.6g}] over {where_c}")
+        fractions = (f"every g in (0, {gs.max():.6g}]" if step_range else
+                     f"g in [{gs.min():g}, {gs.max():g}] (the step fractions used)")
+        how = (f"kappa_omega = g |P_1|^2 / (|P_1|^2 + (r/q) lambda_min(M_n)^2), {fractions}, "
+               f"r/q = {eps:.3g}, lambda_min in [{lam_lo:.6g}, {lam_hi:.6g}] over {where_c}")
     # sigma is monotone in kappa_omega at each (omega, rho) (its derivative has the sign of
     # |Delta|^2 - Re Delta), so the two ends of the gain's range bound every gain between
     bounds = [relative_symbol_bound(**gains, sample_time_s=h, rho_min=rr.rho_min,
@@ -955,9 +983,14 @@ def plant_symbol_analysis(
         reason = (f"the sampled loop is not stable for every rho, P_1 vanishes on the unit "
                   f"circle, or the model's own gain reaches 2 on a cell; {where}")
     elif holds:
+        every = (" and every step up to the bound (sigma is monotone in the gain, which is "
+                 "proportional to the step: the ends, step -> 0 and the bound, cover every step "
+                 "between; and by convexity of step -> ||I - step G_p G^*||_W at each frequency, "
+                 "1 at step 0, the contraction at the bound carries over to every smaller step, "
+                 "scaled by step / bound)" if step_range else "")
         reason = (f"{head} < 1 - margin = {1.0 - marg:g}: the plant keeps at least "
-                  f"{1.0 - bound.upper:.3g} of the model's contraction at every frequency; "
-                  "monotone in the W-norm for the long-horizon operator at every frozen "
+                  f"{1.0 - bound.upper:.3g} of the model's contraction at every frequency"
+                  f"{every}; monotone in the W-norm for the long-horizon operator at every frozen "
                   f"configuration covered; the finite trial is not covered; {detail}")
     else:
         reason = f"{head} >= 1 - margin = {1.0 - marg:g}"
@@ -1002,3 +1035,193 @@ def plant_symbol_condition(spec: ProblemSpec, law: str, **options: Any) -> LawCo
                        details=a)
     return _result(law, cond, a.bound.upper, 1.0 - a.margin, scope, STATUS,
                    f"{a.reason}; the bound in {a.elapsed_s:.3g} s", holds=a.holds, details=a)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProvenStep:
+    """The largest step bound the plant condition proves for every step below it
+    (:func:`largest_proven_step`)."""
+
+    law: str
+    """``"gradient"`` (beta of the Euclidean direction G^T e) or ``"norm-optimal"`` (the step
+    fraction along H^-1 G^T Q_e e: the preconditioned line search)."""
+    step: float | None
+    """The bound: the condition is proven for every step in (0, step]; (N m)^2/rad^2 per unit
+    error for ``"gradient"``, dimensionless for ``"norm-optimal"``. None: no step is proven."""
+    limit: float
+    """Where the search started: the step at which the frozen model's own gain reaches 2
+    (``"gradient"``: 2 lambda_min(M_n)^2 / sup|P_1|^2 over the cover; ``"norm-optimal"``: 2)."""
+    analysis: PlantSymbolAnalysis | None
+    """:func:`plant_symbol_analysis` with ``step_range`` at :attr:`step` (None without one)."""
+    evaluations: int
+    """Bounds of sigma computed by the search (:func:`relative_symbol_bound` calls)."""
+    reason: str
+    """How the bound was found, or why there is none."""
+    elapsed_s: float
+    """Wall time, s."""
+
+
+def largest_proven_step(
+    spec: ProblemSpec,
+    law: str,
+    *,
+    q_e: Any = 1.0,
+    r: Any = None,
+    scope: str = "plant of the file",
+    configurations: ConfigurationCover | None = None,
+    margin: float = 1e-3,
+    accuracy: float = 1e-4,
+    slack: float = 0.1,
+    rtol: float = 0.05,
+    max_evaluations: int = 60,
+    max_cells: int = 150_000,
+) -> ProvenStep:
+    r"""The largest step :math:`\beta_{\max}` for which :func:`plant_symbol_analysis` with
+    ``step_range=True`` proves the plant condition for every step in :math:`(0, \beta_{\max}]`.
+
+    The condition over (0, beta] is the larger of two bounds of sup sigma
+    (:func:`plant_symbol_analysis`, ``step_range``): the end beta -> 0, the same for every
+    beta and computed once, and the end beta, which alone moves. Together they are
+    :math:`\sup_{0 < \beta' \le \beta}\bar\sigma(\beta')`, non-decreasing in beta, so the set
+    of proven bounds is an interval and a bisection finds its end: halving down from
+    :attr:`ProvenStep.limit` (the model's own gain 2, never proven) to the first proven step,
+    then bisecting between the largest proven and the smallest refused step until they are
+    within ``rtol`` of each other. The result is the largest step proven (not the bracket's
+    middle): its analysis is recomputed and returned. Close to the limit the model's own
+    contraction :math:`|1 - \kappa_\omega|` tends to 1 and a proof needs ever more cells; a
+    bound that needs more than ``max_cells`` counts as refused, so the search costs a few
+    seconds (a step that close to the limit would hardly learn on the model either).
+
+    Parameters
+    ----------
+    spec : ProblemSpec
+    law : {"gradient", "norm-optimal"}
+        ``"gradient"``: the Euclidean direction, beta in (N m)^2/rad^2; ``"norm-optimal"``
+        with ``q_e``, ``r`` (S = 0): the step fraction of the preconditioned direction.
+    q_e, r : array_like
+        The preconditioner's weights (``"norm-optimal"``).
+    scope, configurations, margin, accuracy, slack
+        As :func:`plant_symbol_analysis`.
+    rtol : float
+        Relative width of the final bracket.
+    max_evaluations : int
+        Most bounds of sigma computed.
+    max_cells : int
+        Most cells of one bound of the search (:func:`relative_symbol_bound`); more: refused.
+
+    Returns
+    -------
+    ProvenStep
+
+    Examples
+    --------
+    >>> from rcopt.problem import load_problem, problems_dir
+    >>> b = largest_proven_step(load_problem(problems_dir() / "painting.toml"), "gradient")
+    >>> bool(0.5 * b.limit < b.step < b.limit), b.analysis.holds
+    (True, True)
+    """
+    t0 = time.perf_counter()
+    check_choice("law", law, ("gradient", "norm-optimal"))
+    tol = check_scalar("rtol", rtol, positive=True)
+    budget = int(check_scalar("max_evaluations", max_evaluations, integer=True, positive=True))
+    marg = check_scalar("margin", margin, positive=True)
+    acc = check_scalar("accuracy", accuracy, positive=True)
+    opts: dict[str, Any] = {"scope": scope, "configurations": configurations, "margin": marg,
+                            "accuracy": acc, "slack": slack, "step_range": True}
+    if law == "norm-optimal":
+        opts.update(q_e=q_e, r=r, s=0.0)
+    h = spec.simulation.sample_time_s
+
+    def none(limit: float, n: int, why: str) -> ProvenStep:
+        return ProvenStep(law=law, step=None, limit=limit, analysis=None, evaluations=n,
+                          reason=why, elapsed_s=time.perf_counter() - t0)
+
+    # the ends of the gain's range that the analysis takes (the same numbers it derives)
+    probe = plant_symbol_analysis(spec, law, **opts, **(
+        {"step_size": 1.0} if law == "gradient" else {"relaxation": 1.0}))
+    if not probe.analysed:
+        return none(math.nan, 0, probe.reason)
+    gains, _ = _gains(spec)
+    assert gains is not None and probe.configurations is not None and probe.rho_range is not None
+    rr = probe.rho_range
+    model, _ = _model_and_plants(spec, scope)
+    lam_lo, _ = _lambda_min_range(model, probe.configurations.cos_range)
+    if law == "gradient":
+        gb = model_gain_bound(**gains, sample_time_s=h, accuracy=acc)
+        limit = 2.0 * lam_lo**2 / gb.upper**2
+
+        def end(beta: float) -> tuple[float, float | None]:
+            return beta / lam_lo**2, None
+    else:
+        qv, rv = _uniform("q_e", q_e), _uniform("r", r)
+        assert qv is not None and rv is not None
+        limit = 2.0
+
+        def end(beta: float) -> tuple[float, float | None]:
+            return beta, (rv / qv) * lam_lo**2
+
+    cells = int(check_scalar("max_cells", max_cells, integer=True, positive=True))
+
+    def proven(k: tuple[float, float | None]) -> bool:
+        try:
+            b = relative_symbol_bound(**gains, sample_time_s=h, rho_min=rr.rho_min,
+                                      rho_max=rr.rho_max, kappa_scale=k[0], kappa_floor=k[1],
+                                      accuracy=acc, decide_at=1.0 - marg, slack=slack,
+                                      max_cells=cells)
+        except InputError:  # not decided within max_cells: refused
+            return False
+        return bool(b.stable and b.upper < 1.0 - marg)
+
+    n = 3  # the probe's two bounds and this one
+    if not proven((0.0, None)):
+        return none(limit, n, "no step is proven, however small: the end step -> 0 of the "
+                    "condition, sup (1 - Re Delta) over frequency and rho, is not below "
+                    f"1 - margin = {1.0 - marg:g} (the plant's phase or gain differs from the "
+                    "model's too much for any step along the model's adjoint)")
+    lo, hi, refused = 0.0, limit, False
+    while n < budget and (lo == 0.0 or hi - lo > tol * lo):
+        beta = 0.5 * hi if lo == 0.0 else 0.5 * (lo + hi)
+        n += 1
+        if proven(end(beta)):
+            lo = beta
+        else:
+            hi, refused = beta, True
+    if lo == 0.0:
+        return none(limit, n, f"no step above {hi:.3g} refused and none below proven within "
+                    f"{budget} bounds of sigma")
+    analysis = plant_symbol_analysis(spec, law, **opts, **(
+        {"step_size": lo} if law == "gradient" else {"relaxation": lo}))
+    n += 2
+    what = "beta" if law == "gradient" else "step fraction"
+    above = (f"refused at {hi:.6g} (or not proven within {cells} cells)" if refused
+             else f"the limit {hi:.6g} not tried")
+    reason = (f"the largest {what} proven for every step below it: {lo:.6g} ({above}; "
+              f"bisection from {limit:.6g}, where the frozen model's own gain reaches 2, to "
+              f"{tol:g} relative; {n} bounds of sigma, {time.perf_counter() - t0:.3g} s)")
+    if not analysis.holds:  # the same bounds as the search's: cannot happen but is checked
+        return none(limit, n, f"{reason}; but its analysis does not hold: {analysis.reason}")
+    return ProvenStep(law=law, step=lo, limit=limit, analysis=analysis, evaluations=n,
+                      reason=reason, elapsed_s=time.perf_counter() - t0)
+
+
+def gradient_max_step(spec: ProblemSpec, q_r: Any, dq_r: Any) -> tuple[float | None, str]:
+    """``[ilc].max_step`` of the gradient law as :class:`~rcopt.learning.GradientILC` takes
+    it: ``(max_step, note)``; for ``"auto"`` the :func:`largest_proven_step` over the trial's
+    configurations (:func:`reference_cover` of the reference ``q_r``, ``dq_r`` on the
+    half-step grid; every configuration for an arm without two joints, which the analysis does
+    not cover), the Euclidean or the preconditioned direction as ``[ilc].preconditioner``
+    says. Raises :class:`~rcopt.errors.InputError` when ``"auto"`` finds no step."""
+    il = spec.ilc
+    if il.max_step != "auto":
+        return (None if il.max_step is None else float(il.max_step)), ""
+    pre = il.preconditioner == "model-inverse"
+    cover = (reference_cover(q_r, dq_r, 0.5 * spec.simulation.sample_time_s)
+             if spec.n_joints == 2 else None)
+    found = largest_proven_step(spec, "norm-optimal" if pre else "gradient",
+                                r=il.preconditioner_weight, configurations=cover)
+    if found.step is None:
+        raise InputError(f"{spec.source}: [ilc].max_step = 'auto': no step bound is proven for "
+                         f"this plant ({found.reason}); expected a plant the condition covers, "
+                         "or a number for max_step.")
+    return found.step, ("'auto': the largest step the plant condition proves over the "
+                        f"trial's configurations, found in {found.elapsed_s:.2g} s")
