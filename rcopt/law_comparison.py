@@ -668,6 +668,7 @@ def _line_search_plant_condition(law: GradientILC, setup: TrialSetup, configurat
     if sym.status == "not analysed":
         return dataclasses.replace(sym, law="gradient", condition=cond)
     reason = (f"each step cut to beta <= max_step = {law.max_step:.6g}"
+              + (f" ({law.max_step_note})" if law.max_step_note else "")
               + (" (the norm-optimal update with the step as its fraction: Q_e = "
                  f"{np.ravel(law.preconditioner_q_e).tolist()}, R = "
                  f"{np.ravel(law.preconditioner_r).tolist()}, S = 0)" if pre else "")

@@ -1,6 +1,7 @@
 r"""The model-based laws' convergence condition for the plant: a proven long-horizon symbol bound.
 
-The gradient law (:mod:`rcopt.learning.gradient`, fixed step) and the norm-optimal law
+The gradient law (:mod:`rcopt.learning.gradient`, fixed step, or a line search whose steps
+are bounded: every step in a range at once, ``step_range``) and the norm-optimal law
 (:mod:`rcopt.learning.norm_optimal`) step on the **model's** Jacobian G while the error is the
 **plant's**. This module proves, for the plant of the file (or every plant of
 ``[uncertainty]``), the frozen-configuration, long-horizon version of their monotone
@@ -111,8 +112,10 @@ conservative, sound). Not
 covered: the finite horizon (the adjoint is anti-causal, so the trial's :math:`G_pG^T` is the
 compression of :math:`G_pP_NG^T`, which depends on N, not a compression of the Laurent
 operator: unlike the PD law's causal :math:`I - S_\Delta H`, a finite-section argument does not
-apply), the variation of M along the trajectory, the line-search rules (their step depends on
-each trial's error: not a fixed linear map), weights that differ between joints, S > 0, and
+apply), the variation of M along the trajectory, the line-search rules without a step bound
+(their step depends on each trial's error: not a fixed linear map; with a bound,
+``step_range`` covers every step below it at once), the conjugate rule (its direction
+carries the earlier trials' errors), weights that differ between joints, S > 0, and
 whether the trials after the first stay in the cover.
 """
 
