@@ -592,9 +592,9 @@ class IlcSpec:
         "The learning law: 'pd' the paper's anticipatory law (form, kp, kd, Delta_s, "
         "q_filter_cutoff_hz); 'gradient' steepest descent on the exact adjoint of the model's "
         "closed loop (step_fraction, norm_iterations, step_rule, preconditioner, "
-        "preconditioner_weight, adjoint_around, max_step); 'norm-optimal' the Amann-Owens update on "
-        "the model's linearisation around the last trial, by a Riccati sweep (weight_error, "
-        "weight_input_change, weight_input, relaxation). See docs/learning.md.",
+        "preconditioner_weight, adjoint_around, max_step); 'norm-optimal' the Amann-Owens "
+        "update on the model's linearisation around the last trial, by a Riccati sweep "
+        "(weight_error, weight_input_change, weight_input, relaxation). See docs/learning.md.",
         "pd",
         choices=LAWS,
     )
