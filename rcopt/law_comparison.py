@@ -647,8 +647,9 @@ def _line_search_plant_condition(law: GradientILC, setup: TrialSetup, configurat
     cover = (_first_trial_in(trial_cover(setup), setup, (law.trial_map, law.point(None)))
              if configurations == "trial" else every_configuration())
     where = "H^-1 G^T e" if pre else "G^T e"
-    if law.max_step is None:
-        found = largest_proven_step(setup.spec, kind, configurations=cover, **weights)
+    if law.max_step is None:  # a coarse search for the hint ("auto" searches to 5 %)
+        found = largest_proven_step(setup.spec, kind, configurations=cover, rtol=0.25,
+                                    max_cells=50_000, **weights)
         hint = (f"set [ilc].max_step = {found.step:.4g} or 'auto' for a proven condition "
                 f"({found.reason})" if found.step is not None
                 else f"no step bound is proven either: {found.reason}")

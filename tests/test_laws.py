@@ -404,6 +404,7 @@ def test_law_conditions_of_the_preconditioned_line_search(painting):
     conv, plant = cond.conditions
     assert conv.status == "proven" and conv.scope == "model's linearisation around the first trial"
     assert "H^-1 G^T e" in conv.reason and plant.status == "not analysed"
+    assert "set [ilc].max_step = " in plant.reason  # the bound that would be proven
     assert not any("step beta" in c for c in cond.checked)
 
 
