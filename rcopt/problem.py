@@ -2093,8 +2093,9 @@ def summarize(spec: ProblemSpec) -> str:
             + (f" (R {_fmt(il.preconditioner_weight)} 1/(N m)^2)"
                if il.preconditioner != "none" else "")
             + f", adjoint around {il.adjoint_around.replace('-', ' ')}"
-            + ("" if il.max_step is None else
-               f", each step cut to {il.max_step if il.max_step == 'auto' else f'{il.max_step:g}'}")
+            + ("" if il.max_step is None else ", each step cut to " + (
+                "the largest bound the plant condition proves (max_step = 'auto')"
+                if il.max_step == "auto" else f"beta <= {il.max_step:g}"))
         )
     lines.append(
         f"simulation  RK4, h = {h:g} s, T = {spec.duration_s:g} s, {n_samples} samples per trial"

@@ -1213,7 +1213,14 @@ def gradient_max_step(spec: ProblemSpec, q_r: Any, dq_r: Any) -> tuple[float | N
     configurations (:func:`reference_cover` of the reference ``q_r``, ``dq_r`` on the
     half-step grid; every configuration for an arm without two joints, which the analysis does
     not cover), the Euclidean or the preconditioned direction as ``[ilc].preconditioner``
-    says. Raises :class:`~rcopt.errors.InputError` when ``"auto"`` finds no step."""
+    says. Raises :class:`~rcopt.errors.InputError` when ``"auto"`` finds no step.
+
+    Examples
+    --------
+    >>> from rcopt.problem import load_problem, problems_dir
+    >>> gradient_max_step(load_problem(problems_dir() / "painting.toml"), None, None)
+    (None, '')
+    """
     il = spec.ilc
     if il.max_step != "auto":
         return (None if il.max_step is None else float(il.max_step)), ""
