@@ -960,3 +960,32 @@ def test_the_line_search_plant_condition_with_and_without_a_step_bound(painting,
     if cond.holds:
         assert cond.value < cond.limit == 1.0 - 1e-3
         assert cond.details.configurations.cos_range != (-1.0, 1.0)  # the trial's cover
+
+
+def test_the_bound_the_plant_condition_proves_makes_a_rising_line_search_monotone(painting):
+    """A plant 0.25 x the model (both links): the preconditioned line search without a bound
+    lets the error rise from trial to trial; cut to a bound the plant condition proves, every
+    trial's error is below the one before (docs/learning.md measures the full trial)."""
+    from rcopt.learning.plant_symbol import largest_proven_step, reference_cover
+
+    r = painting.robot
+    light = dataclasses.replace(painting, plant=dataclasses.replace(
+        painting.plant, masses=tuple(0.25 * m for m in r.masses),
+        inertias=tuple(0.25 * i for i in r.inertias)))
+    base = with_ilc(light, law="gradient", step_rule="line-search",
+                    preconditioner="model-inverse")
+    setup = trial_setup(base, None, 0.5)
+    q, dq, _ = setup.reference_half
+    found = largest_proven_step(base, "norm-optimal", r=base.ilc.preconditioner_weight,
+                                configurations=reference_cover(q, dq, 0.5 * setup.sample_time_s),
+                                rtol=0.25, max_cells=50_000)
+    assert found.step is not None and found.step < 1.0 and found.analysis.holds
+    runs = {}
+    for bound in (None, found.step):
+        spec = with_ilc(base, max_step=bound)
+        runs[bound] = simulate(spec, setup=dataclasses.replace(setup, spec=spec),
+                               iterations=12, progress=False, backend="vm")
+    free, cut = runs[None].rms_rad, runs[found.step].rms_rad
+    assert np.max(free[1:] / free[:-1]) > 1.05, free  # the unbounded steps let it grow
+    assert np.all(cut[1:] < cut[:-1]) and cut[-1] < 0.05 * cut[0], cut
+    assert runs[found.step].steps_clamped  # the bound was what made the difference
