@@ -1213,7 +1213,10 @@ def gradient_max_step(spec: ProblemSpec, q_r: Any, dq_r: Any) -> tuple[float | N
     configurations (:func:`reference_cover` of the reference ``q_r``, ``dq_r`` on the
     half-step grid; every configuration for an arm without two joints, which the analysis does
     not cover), the Euclidean or the preconditioned direction as ``[ilc].preconditioner``
-    says. Raises :class:`~rcopt.errors.InputError` when ``"auto"`` finds no step.
+    says, for the plant of the file or, when the file has ``[uncertainty]``, for every plant
+    of that set (so that the members of a study, each with its own ``[plant]``, run the law
+    designed for the set, not one tuned to the plant drawn). Raises
+    :class:`~rcopt.errors.InputError` when ``"auto"`` finds no step.
 
     Examples
     --------
@@ -1227,11 +1230,15 @@ def gradient_max_step(spec: ProblemSpec, q_r: Any, dq_r: Any) -> tuple[float | N
     pre = il.preconditioner == "model-inverse"
     cover = (reference_cover(q_r, dq_r, 0.5 * spec.simulation.sample_time_s)
              if spec.n_joints == 2 else None)
+    # with a set of plants, the bound of every plant of it: the law is designed for the set
+    # and does not follow the plant a study draws (rcopt sweep replaces [plant] per member)
+    scope = "plant of the file" if spec.uncertainty is None else "uncertainty set"
     found = largest_proven_step(spec, "norm-optimal" if pre else "gradient",
-                                r=il.preconditioner_weight, configurations=cover)
+                                r=il.preconditioner_weight, configurations=cover, scope=scope)
     if found.step is None:
         raise InputError(f"{spec.source}: [ilc].max_step = 'auto': no step bound is proven for "
-                         f"this plant ({found.reason}); expected a plant the condition covers, "
+                         f"the {scope} ({found.reason}); expected plants the condition covers, "
                          "or a number for max_step.")
+    plants = "" if spec.uncertainty is None else " and every plant of [uncertainty]"
     return found.step, ("'auto': the largest step the plant condition proves over the "
-                        f"trial's configurations, found in {found.elapsed_s:.2g} s")
+                        f"trial's configurations{plants}, found in {found.elapsed_s:.2g} s")
