@@ -989,3 +989,38 @@ def test_the_bound_the_plant_condition_proves_makes_a_rising_line_search_monoton
     assert np.max(free[1:] / free[:-1]) > 1.05, free  # the unbounded steps let it grow
     assert np.all(cut[1:] < cut[:-1]) and cut[-1] < 0.05 * cut[0], cut
     assert runs[found.step].steps_clamped  # the bound was what made the difference
+
+
+def test_auto_step_bound_is_for_the_set_when_there_is_one(painting, monkeypatch):
+    """max_step = "auto" asks largest_proven_step for the plant of the file, or for every
+    plant of [uncertainty] when the file has one; without a proven step the law is refused
+    with the file, the key and what is expected."""
+    from rcopt.learning import plant_symbol
+    from rcopt.problem import problems_dir
+
+    asked = []
+
+    def fake(spec, law, *, scope, **options):
+        asked.append((law, scope))
+        return plant_symbol.ProvenStep(law=law, step=None if law == "norm-optimal" else 1e3,
+                                       limit=2.0, analysis=None, evaluations=0,
+                                       reason="no step is proven, however small", elapsed_s=0.0)
+
+    monkeypatch.setattr(plant_symbol, "largest_proven_step", fake)
+    t = np.linspace(0.0, 1.0, 11)
+    q = np.stack([t, -1.0 - 0.5 * t], axis=1)
+    ref = (q, np.gradient(q, t, axis=0))
+    sweep = load_problem(problems_dir() / "painting_sweep.toml")
+    assert sweep.uncertainty is not None and painting.uncertainty is None
+    for spec, scope in ((painting, "plant of the file"), (sweep, "uncertainty set")):
+        auto = with_ilc(spec, law="gradient", step_rule="line-search", max_step="auto")
+        step, note = plant_symbol.gradient_max_step(auto, *ref)
+        assert step == 1e3 and asked[-1] == ("gradient", scope)
+        assert ("every plant of [uncertainty]" in note) == (scope == "uncertainty set")
+    pre = with_ilc(painting, law="gradient", step_rule="line-search", max_step="auto",
+                   preconditioner="model-inverse")
+    with pytest.raises(InputError) as err:
+        plant_symbol.gradient_max_step(pre, *ref)
+    assert str(err.value).startswith(f"{painting.source}: [ilc].max_step = 'auto': no step "
+                                     "bound is proven for the plant of the file")
+    assert "expected plants the condition covers, or a number for max_step" in str(err.value)
