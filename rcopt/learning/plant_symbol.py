@@ -1241,4 +1241,4 @@ def gradient_max_step(spec: ProblemSpec, q_r: Any, dq_r: Any) -> tuple[float | N
                          "or a number for max_step.")
     plants = "" if spec.uncertainty is None else " and every plant of [uncertainty]"
     return found.step, ("'auto': the largest step the plant condition proves over the "
-                        f"trial's configurations{plants}, found in {found.elapsed_s:.2g} s")
+                        f"trial's configurations{plants}")
