@@ -171,6 +171,7 @@ class LawComparison:
                 "trial_mean_s": run.trial_mean_s,
                 "build_s": run.build_s,
                 "diverged_at": run.diverged_at,
+                **({"steps_clamped": list(sim.steps_clamped)} if sim.step_sizes.size else {}),
             }
         return {"task": self.task, "iterations": self.iterations, "method": self.method,
                 "laws": out, "wall_s": self.wall_s}

@@ -928,6 +928,9 @@ def test_clamped_steps_never_exceed_the_bound(painting, short, pre):
     assert set(sim.steps_clamped) == {i + 1 for i, b in enumerate(sim.step_sizes) if b == bound}
     assert sim.steps_clamped and "steps cut to [ilc].max_step at" in sim.summary()
     assert sim.metrics()["steps_clamped"] == list(sim.steps_clamped)
+    cmp = compare_laws(spec, ["gradient"], setup=dataclasses.replace(short, spec=spec),
+                       iterations=2, backend="vm")
+    assert cmp.metrics()["laws"]["gradient"]["steps_clamped"] == [1]
 
 
 @pytest.mark.parametrize("changes, status, words", [
