@@ -339,9 +339,9 @@ class GradientILC:
     """R of the preconditioner, per joint, 1/(N m)^2 (> 0)."""
     max_step: float | None = None
     r"""With ``step_rule = "line-search"``: each step is cut to
-    :math:`eta_i \le eta_{\max}` (``None``: not cut, as before), in (N m)^2/rad^2 per unit
+    :math:`\beta_i \le \beta_{\max}` (``None``: not cut, as before), in (N m)^2/rad^2 per unit
     error along G^T e, dimensionless (the norm-optimal step fraction) along H^-1 G^T e. The
-    plant condition is proven for every step in :math:`(0, eta_{\max}]` at once (module
+    plant condition is proven for every step in :math:`(0, \beta_{\max}]` at once (module
     docstring, "Step bound"), so the cut makes the line search's plant condition provable."""
     max_step_note: str = ""
     """Where :attr:`max_step` comes from, for :meth:`describe_gains` (e.g. the largest step
