@@ -517,6 +517,13 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
     method on the model's nominal trial); where that analysis does not cover the loop (observer
     B, unequal gains or weights, more joints) it falls back to the estimate below.
 
+    The gradient law's line search (``step_rule = "line-search"``, either method): with
+    :attr:`~rcopt.learning.GradientILC.max_step` the symbol's condition for every step in
+    (0, max_step] (``step_range``; the preconditioned direction as the norm-optimal update
+    with the step as its fraction), without it "not analysed" with the bound that would be
+    proven in the reason; the conjugate rule: "not analysed" (its direction carries the
+    earlier trials' errors).
+
     ``method = "lanczos"``: the condition at the trial's size, estimated:
 
     Both maps are linearised around the plant's first trial (u_l = 0, the nominal draws: no
