@@ -44,14 +44,19 @@ from rcopt.learning.analysis import (
     norm_optimal_plant_convergence,
 )
 from rcopt.learning.plant_symbol import (
-    COVER_MARGIN_RAD,
     ConfigurationCover,
     every_configuration,
     plant_symbol_condition,
-    reference_cover,
 )
 from rcopt.problem import LAWS, ProblemSpec
-from rcopt.simulation import SimulationResult, learning_law, plant_rollout, simulate
+from rcopt.simulation import (
+    SimulationResult,
+    cover_exit,
+    learning_law,
+    plant_rollout,
+    simulate,
+    trial_cover,
+)
 from rcopt.trial import TrialSetup, trial_setup
 
 __all__ = [
@@ -309,14 +314,25 @@ class LawConditions:
     conditions: tuple[LawConvergence, ...] = ()
     """The law's own analyses (:mod:`rcopt.learning.analysis`), the model's conditions first,
     then the plant's condition (:func:`plant_condition`)."""
+    cover: ConfigurationCover | None = None
+    """The trial's cover (:func:`trial_cover`) the plant's condition is proven over; None
+    when it is proven over every configuration, or not proven (estimated, not analysed).
+    Whether the simulated trials stay in it is checked by :func:`rcopt.simulation.simulate`
+    (:class:`rcopt.simulation.CoverCheck`)."""
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: name, holds, each condition (value, limit, margin, status, scope,
-        holds, reason; non-finite numbers as None), what is checked and what is not."""
+        holds, reason; non-finite numbers as None), what is checked and what is not, and the
+        cover the plant's condition is proven over (None: every configuration, or none)."""
+        c = self.cover
         return {"name": self.law, "holds": self.holds,
                 "conditions": [c.as_dict() for c in self.conditions],
                 "checked": list(self.checked), "not_checked": list(self.not_checked),
-                "jacobian_norm": self.jacobian_norm}
+                "jacobian_norm": self.jacobian_norm,
+                "cover": None if c is None else {
+                    "theta2_min_rad": c.theta2_min_rad, "theta2_max_rad": c.theta2_max_rad,
+                    "cos_range": list(c.cos_range), "margin_rad": c.margin_rad,
+                    "label": c.label}}
 
     def lines(self) -> list[str]:
         """The lines ``rcopt verify`` prints."""
@@ -381,9 +397,13 @@ def law_conditions(
         first,
         "the linearisation around later trials (checked at u_l = 0 without disturbance)",
     )
+    proven_over = None
     if plant_cond.status == "proven (long-horizon symbol)" and cover.margin_rad > 0:
+        proven_over = cover
         not_checked += (f"that the trials after the first stay in the plant condition's cover "
-                        f"(theta2 error below {cover.margin_rad:g} rad)",)
+                        f"(theta2 error below {cover.margin_rad:g} rad): rcopt simulate and "
+                        "rcopt design check every simulated trial and say which trials the "
+                        "proof covers",)
     if isinstance(law, GradientILC):
         pt = law.point(None)
         est = est0
@@ -405,7 +425,7 @@ def law_conditions(
             f"||G||_2 < {est.norm * np.sqrt(2 / phi):.4g} (a factor {np.sqrt(2 / phi):.3g} "
             "above the estimate)",) if fixed else ())
         return LawConditions(law=name, holds=holds, checked=checked, not_checked=not_checked,
-                             jacobian_norm=est.norm, conditions=conds)
+                             jacobian_norm=est.norm, conditions=conds, cover=proven_over)
     assert isinstance(law, NormOptimalILC)
     tm = law.solver.trial_map
     pt = TrialPoint(x0=law.x0, d=np.zeros(shape), stages=law.stages, params=law.params)
@@ -441,28 +461,7 @@ def law_conditions(
     )
     return LawConditions(law=name, holds=holds, checked=(*checked, plant_cond.summary()),
                          not_checked=not_checked, jacobian_norm=est.norm,
-                         conditions=(*conds, plant_cond))
-
-
-def trial_cover(setup: TrialSetup, *, margin_rad: float = COVER_MARGIN_RAD
-                ) -> ConfigurationCover:
-    """The configurations of ``setup``'s trials the plant condition covers: the reference's
-    theta2 range on the half-step grid (every RK4 stage) ``margin_rad`` wider on each side
-    (:func:`rcopt.learning.plant_symbol.reference_cover`); every configuration for an arm
-    without two joints.
-
-    Examples
-    --------
-    >>> from rcopt.problem import load_problem, problems_dir
-    >>> setup = trial_setup(load_problem(problems_dir() / "painting.toml"))
-    >>> c = trial_cover(setup)
-    >>> bool(np.all(c.contains(setup.q_r))), c.cos_range[1] < 1.0
-    (True, True)
-    """
-    if setup.n_joints != 2:
-        return every_configuration()
-    q, dq, _ = setup.reference_half
-    return reference_cover(q, dq, 0.5 * setup.sample_time_s, margin_rad=margin_rad)
+                         conditions=(*conds, plant_cond), cover=proven_over)
 
 
 def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup,
@@ -490,17 +489,16 @@ def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup,
     for what, x in runs:
         q = x[:, :n]
         e2 = float(np.max(np.abs(setup.q_r[:, 1] - q[:, 1])))
-        radius = 0.5 * setup.sample_time_s * float(np.max(np.abs(x[:, n + 1])))
-        inside = cover.contains(q, radius)
-        if not np.all(inside):
-            k = int(np.flatnonzero(~inside)[0])
+        k = cover_exit(cover, q, x[:, n : 2 * n], setup.sample_time_s)
+        if k is not None:
             return dataclasses.replace(every_configuration(), label=(
                 f"every configuration: {what} leaves the trial's cover ({cover.describe()}) at "
                 f"t = {setup.t[k]:.3g} s (largest theta2 error {e2:.3g} rad)"))
         said.append(f"{what} (largest theta2 error {e2:.3g} rad)")
     return dataclasses.replace(cover, label=(
         f"{cover.label}; " + " and ".join(said) + " stay in it (every sample, with the motion "
-        "between samples); later trials are not checked"))
+        "between samples); the simulated trials are checked by rcopt simulate and rcopt "
+        "design (rcopt.simulation.CoverCheck), not here"))
 
 
 def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",

@@ -57,7 +57,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -86,6 +86,9 @@ from rcopt.robot import RobotModel
 from rcopt.scenario import measured_expr
 from rcopt.trial import RolloutLayout, TrialSetup, trial_setup
 
+if TYPE_CHECKING:  # pragma: no cover
+    from rcopt.learning.plant_symbol import ConfigurationCover
+
 __all__ = [
     "BACKENDS",
     "STEPS_PER_CHUNK",
@@ -93,6 +96,10 @@ __all__ = [
     "plant_vector",
     "TrialSignals",
     "SimulationResult",
+    "CoverCheck",
+    "trial_cover",
+    "cover_exit",
+    "proven_cover",
     "error_floor",
     "still_falling",
     "learning_law",
@@ -767,6 +774,194 @@ class TrialSignals:
         return cols, np.hstack(blocks)
 
 
+# --------------------------------------------------------------------------------------------
+# The configurations a model-based law's plant condition covers
+# --------------------------------------------------------------------------------------------
+
+
+def trial_cover(setup: TrialSetup, *, margin_rad: float | None = None) -> ConfigurationCover:
+    """The configurations of ``setup``'s trials the plant condition covers: the reference's
+    theta2 range on the half-step grid (every RK4 stage) ``margin_rad`` wider on each side
+    (default :data:`rcopt.learning.plant_symbol.COVER_MARGIN_RAD`;
+    :func:`rcopt.learning.plant_symbol.reference_cover`); every configuration for an arm
+    without two joints.
+
+    Examples
+    --------
+    >>> from rcopt.problem import load_problem, problems_dir
+    >>> setup = trial_setup(load_problem(problems_dir() / "painting.toml"))
+    >>> c = trial_cover(setup)
+    >>> bool(np.all(c.contains(setup.q_r))), c.cos_range[1] < 1.0
+    (True, True)
+    """
+    from rcopt.learning.plant_symbol import COVER_MARGIN_RAD, every_configuration, reference_cover
+
+    if setup.n_joints != 2:
+        return every_configuration()
+    q, dq, _ = setup.reference_half
+    return reference_cover(q, dq, 0.5 * setup.sample_time_s,
+                           margin_rad=COVER_MARGIN_RAD if margin_rad is None else margin_rad)
+
+
+def cover_exit(cover: ConfigurationCover, q: Any, dq: Any, sample_time_s: float) -> int | None:
+    r"""The first sample of a trial outside ``cover``, or None when the whole trial is in it.
+
+    Each sample :math:`q(t_k)` is checked with the distance theta2 can move between samples,
+    half a sample time at the trial's largest theta2 rate,
+    :math:`r = \tfrac{1}{2} h \max_k |\dot\theta_2(t_k)|`: every theta2 within r of a
+    sample must be covered (:meth:`rcopt.learning.plant_symbol.ConfigurationCover.contains`),
+    so the motion between the samples is covered too.
+
+    Parameters
+    ----------
+    cover : rcopt.learning.plant_symbol.ConfigurationCover
+    q, dq : array_like, shape (N + 1, 2)
+        The trial's joint angles and rates at the samples, rad and rad/s.
+    sample_time_s : float
+        h, s.
+
+    Returns
+    -------
+    int or None
+        The index k of the first sample outside.
+
+    Examples
+    --------
+    >>> from rcopt.learning.plant_symbol import reference_cover
+    >>> q = np.stack([np.zeros(5), np.linspace(-1.0, -0.6, 5)], axis=1)
+    >>> c = reference_cover(q, np.full((5, 2), 0.1), 0.1, margin_rad=0.05)
+    >>> cover_exit(c, q, np.zeros((5, 2)), 0.1), cover_exit(c, q + [0.0, 0.2], q * 0, 0.1)
+    (None, 3)
+    """
+    rate = np.abs(np.asarray(dq, dtype=float)[:, 1])
+    rate = rate[np.isfinite(rate)]  # a sample that is not finite is outside anyway
+    radius = 0.5 * float(sample_time_s) * float(rate.max()) if rate.size else 0.0
+    out = np.flatnonzero(~cover.contains(q, radius))
+    return int(out[0]) if out.size else None
+
+
+@dataclass(frozen=True, kw_only=True)
+class CoverCheck:
+    """Whether the simulated trials stayed in the configurations a plant condition is proven
+    over (:func:`trial_cover`), checked in :func:`simulate`'s trial loop on every trial.
+
+    The plant condition of the gradient and norm-optimal laws
+    (:func:`rcopt.law_comparison.plant_condition`, ``rcopt verify``) is a statement about the
+    frozen loop at the configurations of its cover; a trial that leaves the cover is outside
+    what it proves, and so are the updates after it. The run goes on (it is a result, not an
+    error): :attr:`covered_trials` says how many trials the proof covers.
+    """
+
+    cover: ConfigurationCover
+    """The cover checked."""
+    trials: int
+    """Trials checked (every trial run)."""
+    first_left: int | None
+    """The first trial that left the cover (1-based), or None when every trial stayed in."""
+    left_t_s: float | None
+    """Where that trial left it: the time of its first sample outside, s (None: none left)."""
+    left_theta2_rad: float | None
+    """theta2 at that sample, rad."""
+    left_error_rad: float | None
+    """The theta2 tracking error q_r - q at that sample, rad."""
+    n_left: int
+    """How many of the trials left the cover."""
+    largest_error_rad: float
+    """The largest |theta2 tracking error| over every sample of every trial checked, rad."""
+
+    @property
+    def covered_trials(self) -> int:
+        """The trials 1..k the proof over the cover covers: every trial before the first that
+        left (all of them when none did)."""
+        return self.trials if self.first_left is None else self.first_left - 1
+
+    def line(self) -> str:
+        """One sentence: every trial stayed in the cover, or which left, where, and what that
+        means."""
+        c = self.cover
+        cover = (f"the plant condition's trial cover (theta2 in [{c.theta2_min_rad:.4f}, "
+                 f"{c.theta2_max_rad:.4f}] rad: the reference's range +- {c.margin_rad:g} rad "
+                 "and its motion between samples)")
+        if self.first_left is None:
+            every = "the trial" if self.trials == 1 else f"all {self.trials} trials"
+            return (f"{every} stayed in {cover} at every sample, with the motion between "
+                    f"samples (largest theta2 error {self.largest_error_rad:.3g} rad)")
+        k = self.first_left
+        covers = ("covers none of the trials" if k == 1 else
+                  "covers trial 1 only" if k == 2 else f"covers trials 1..{k - 1}")
+        after = ("" if k == self.trials else f" nor the trials after it ({k + 1}..{self.trials})")
+        return (f"trial {k} of {self.trials} left {cover} at t = {self.left_t_s:.4g} s (theta2 = "
+                f"{self.left_theta2_rad:.4f} rad, theta2 error {self.left_error_rad:.3g} rad; "
+                f"{self.n_left} of the {self.trials} trials left it): the proof over that cover "
+                f"{covers}; it does not cover trial {k}{after}")
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready: the cover, the trials checked, the first that left and where, how many
+        left, the trials covered and :meth:`line`."""
+        c = self.cover
+        return {"theta2_min_rad": c.theta2_min_rad, "theta2_max_rad": c.theta2_max_rad,
+                "cos_range": list(c.cos_range), "margin_rad": c.margin_rad,
+                "trials": self.trials, "first_left": self.first_left,
+                "left_t_s": self.left_t_s, "left_theta2_rad": self.left_theta2_rad,
+                "left_error_rad": self.left_error_rad, "n_left": self.n_left,
+                "covered_trials": self.covered_trials,
+                "largest_error_rad": self.largest_error_rad, "text": self.line()}
+
+
+class _CoverTracker:
+    """The running :class:`CoverCheck` of a trial loop: one :func:`cover_exit` per trial on the
+    states the rollout already returned (nothing stored)."""
+
+    def __init__(self, cover: ConfigurationCover, setup: TrialSetup) -> None:
+        self.cover, self.setup = cover, setup
+        self.trials = self.n_left = 0
+        self.first: tuple[int, float, float, float] | None = None
+        self.largest = 0.0
+
+    def add(self, i: int, x: np.ndarray) -> None:
+        """Check trial ``i`` (its states x, shape (N + 1, nx), rad and rad/s)."""
+        n = self.setup.n_joints
+        self.trials += 1
+        e2 = self.setup.q_r[:, 1] - x[:, 1]
+        self.largest = max(self.largest, float(np.max(np.abs(e2))))
+        k = cover_exit(self.cover, x[:, :n], x[:, n : 2 * n], self.setup.sample_time_s)
+        if k is not None:
+            self.n_left += 1
+            if self.first is None:
+                self.first = (i, float(self.setup.t[k]), float(x[k, 1]), float(e2[k]))
+
+    def result(self) -> CoverCheck:
+        i, t, th, e = self.first if self.first is not None else (None, None, None, None)
+        return CoverCheck(cover=self.cover, trials=self.trials, first_left=i, left_t_s=t,
+                          left_theta2_rad=th, left_error_rad=e, n_left=self.n_left,
+                          largest_error_rad=self.largest)
+
+
+def proven_cover(law: Any, setup: TrialSetup) -> ConfigurationCover | None:
+    """The cover over which ``rcopt verify`` proves ``law``'s plant condition, or None.
+
+    :func:`trial_cover` for a law whose plant condition is the long-horizon symbol over the
+    trial's configurations (:func:`rcopt.law_comparison.plant_condition`): the gradient law
+    with the fixed step, the norm-optimal law with S = 0 and R > 0 the same on every joint,
+    on a two-link arm whose loop the symbol analyses (observer A or none, the same gains on
+    every joint); None for the PD law and every other case (no proof over a cover: nothing
+    for the trials to stay in). Where the plant's first trial leaves this cover, ``rcopt
+    verify`` proves every configuration instead; the trials' check says that trial 1 left.
+    """
+    from rcopt.learning.plant_symbol import _gains
+
+    if setup.n_joints != 2 or _gains(setup.spec)[0] is None:
+        return None
+    if isinstance(law, GradientILC):
+        ok = law.step_rule == "norm"
+    elif isinstance(law, NormOptimalILC):
+        q, r, s = (np.asarray(w, dtype=float).ravel() for w in (law.q_e, law.r, law.s))
+        ok = bool(np.all(s == 0) and np.all(r > 0) and np.ptp(q) == 0 and np.ptp(r) == 0)
+    else:
+        ok = False
+    return trial_cover(setup) if ok else None
+
+
 @dataclass(frozen=True, kw_only=True)
 class SimulationResult:
     """Per-trial metrics and the first and last trials' signals of :func:`simulate`.
@@ -827,6 +1022,11 @@ class SimulationResult:
     law_build_s: float = 0.0
     """Time to build (and on a cache miss compile) a model-based law's trial map and solver,
     s (0 for the PD law)."""
+    cover_check: CoverCheck | None = None
+    """Whether every trial stayed in the configurations the law's plant condition is proven
+    over (:func:`proven_cover`, or the ``cover`` given to :func:`simulate`), checked on every
+    trial; None when nothing was checked (the PD law, or a law without a proof over a
+    cover)."""
 
     def metrics(self) -> dict[str, Any]:
         """A JSON-serialisable dict of the scalars and per-trial metrics."""
@@ -859,6 +1059,7 @@ class SimulationResult:
                 "when the RMS error fell at each of those trials and by more than "
                 f"{FLOOR_WITHIN:.0%} over them (still falling)"
             ),
+            "trial_cover": None if self.cover_check is None else self.cover_check.as_dict(),
         }
 
     def summary(self) -> str:
@@ -883,7 +1084,9 @@ class SimulationResult:
         ] + ([
             f"learning updates: median {np.median(self.update_s) * 1e3:.3g} ms "
             f"(law build {self.law_build_s:.2g} s)"
-        ] if self.law_build_s > 0 and self.update_s.size else []))
+        ] if self.law_build_s > 0 and self.update_s.size else []) + ([
+            "plant condition's cover: " + self.cover_check.line()
+        ] if self.cover_check is not None else []))
 
 
     def _floor_line(self) -> str:
@@ -1148,6 +1351,7 @@ def simulate(
     rollout: ClosedLoopRollout | None = None,
     plant: Any | None = None,
     law: LearningLaw | AnticipatoryILC | None = None,
+    cover: ConfigurationCover | None = None,
 ) -> SimulationResult:
     r"""Run the repetitive controller of a problem for its trials (formulation.md §2 and §3).
 
@@ -1182,6 +1386,11 @@ def simulate(
         The learning law; default ``[ilc].law`` of ``spec``: the paper's law of the setup
         (``"pd"``) or :func:`learning_law` (built here, its build time in
         :attr:`SimulationResult.law_build_s`).
+    cover : rcopt.learning.plant_symbol.ConfigurationCover, optional
+        The configurations every trial is checked to stay in
+        (:attr:`SimulationResult.cover_check`); default :func:`proven_cover` of the law: the
+        cover ``rcopt verify`` proves a gradient or norm-optimal law's plant condition over,
+        None (no check) for the PD law.
 
     Returns
     -------
@@ -1215,6 +1424,10 @@ def simulate(
     range of motion that the percentages refer to is max - min of q_r over those samples, per
     joint (NaN percentages for a joint that does not move). Only the first and the last trial's
     signals are kept, so memory grows with the horizon, not with the number of trials.
+    With a ``cover`` (by default that of a model-based law's plant condition) each trial's
+    joint trajectory is checked against it in the loop, at every sample with the motion
+    between samples (:func:`cover_exit`, on the states the rollout returned): a trial that
+    leaves is reported (:class:`CoverCheck`), and the run goes on.
 
     Examples
     --------
@@ -1278,6 +1491,9 @@ def simulate(
             law = learning_law(setup, backend=backend)
             law_build_s = time.perf_counter() - t_law
     paper_law = isinstance(law, AnticipatoryILC)  # the legacy call, (v, e, de)
+    if cover is None and not paper_law:
+        cover = proven_cover(law, setup)
+    tracker = None if cover is None else _CoverTracker(cover, setup)
     update_s: list[float] = []
     lay = rollout.layout
     q_r_s = setup.q_r
@@ -1325,6 +1541,7 @@ def simulate(
             per_step_ns=wall / (count * N) * 1e9,
             update_s=_frozen(update_s),
             law_build_s=law_build_s,
+            cover_check=None if tracker is None else tracker.result(),
         )
 
     try:
@@ -1340,6 +1557,8 @@ def simulate(
             x, sig_rows, sums = rollout.run(setup.x0_for(d), held, setup.stages_for(d),
                                             params, out=buffers)
             sig = sig_rows.T  # (N + 1, 6n) view; each joint's column is contiguous
+            if tracker is not None:  # on the states just returned, before they are reused
+                tracker.add(i, x)
             q_m = dq_m = None
             if lay.sensing:  # the learning law sees the measured error
                 q_m, dq_m = sig[:, lay.signal("q_m")], sig[:, lay.signal("dq_m")]

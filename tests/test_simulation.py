@@ -567,3 +567,110 @@ def test_docstring_examples_run():
 
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.attempted >= 2 and result.failed == 0
+
+
+# -- the plant condition's cover, checked on every trial (issue 16) ----------------------------
+
+
+class _Drift:
+    """A test law (rcopt.learning.LearningLaw): a constant torque on joint 2 that grows by
+    ``step`` N m per trial, so the arm's theta2 error grows trial after trial."""
+
+    def __init__(self, step: float) -> None:
+        self.step = step
+
+    def initial_state(self, n_samples: int):
+        return (0, n_samples)
+
+    def learning_input(self, state):
+        i, n = state
+        u = np.zeros((n, 2))
+        u[:, 1] = i * self.step
+        return u
+
+    def update(self, state, trial):
+        return (state[0] + 1, state[1])
+
+    def describe_gains(self) -> str:
+        return f"drift {self.step:g} N m per trial"
+
+
+@pytest.fixture(scope="module")
+def short_painting():
+    from rcopt.trial import trial_setup
+
+    spec = load_problem(PAINTING_TOML)
+    return spec, trial_setup(spec, None, 0.2)
+
+
+def test_every_trial_is_checked_against_the_cover_and_the_first_to_leave_is_named(
+        short_painting):
+    """A law that pushes theta2 further below the reference each trial: the trials stay in
+    the 0.1 rad cover; with a cover half as wide as the last trial's overshoot past the
+    reference's lowest theta2, a later trial leaves it, and the check says which, where, and
+    that the proof covers the trials before it. Oracles: cover_exit on the kept last trial,
+    the largest error recomputed from it, the first trial's own overshoot (none)."""
+    spec, setup = short_painting
+    wide = sim.trial_cover(setup)  # 0.1 rad
+    res = simulate(spec, setup=setup, iterations=5, progress=False, backend="vm",
+                   law=_Drift(-3.0), cover=wide)
+    cc = res.cover_check
+    assert cc is not None and cc.trials == 5 and cc.first_left is None and cc.n_left == 0
+    assert cc.covered_trials == 5 and cc.line().startswith("all 5 trials stayed in")
+    assert cc.largest_error_rad == pytest.approx(
+        np.max(np.abs(res.last.e[:, 1])), rel=1e-12)  # the drift grows: the last is largest
+    low = setup.reference_half[0][:, 1].min()
+    over_first, over_last = low - res.first.q[:, 1].min(), low - res.last.q[:, 1].min()
+    assert over_first <= 0 < 0.005 < over_last < 0.1
+    tight = sim.trial_cover(setup, margin_rad=0.5 * over_last)
+    res = simulate(spec, setup=setup, iterations=5, progress=False, backend="vm",
+                   law=_Drift(-3.0), cover=tight)
+    cc = res.cover_check
+    assert cc.first_left is not None and 1 < cc.first_left < 5
+    k = cc.first_left
+    assert cc.covered_trials == k - 1 and cc.n_left == 5 - k + 1  # the drift only grows
+    assert cc.left_theta2_rad < tight.theta2_min_rad + 1e-3 and cc.left_error_rad > 0
+    assert f"trial {k} of 5 left the plant condition's trial cover" in cc.line()
+    assert (f"covers trials 1..{k - 1}" if k > 2 else "covers trial 1 only") in cc.line()
+    assert f"nor the trials after it ({k + 1}..5)" in cc.line()
+    assert sim.cover_exit(tight, res.last.q, res.last.dq, setup.sample_time_s) is not None
+    assert sim.cover_exit(tight, res.first.q, res.first.dq, setup.sample_time_s) is None
+    m = res.metrics()["trial_cover"]
+    assert m["first_left"] == k and m["covered_trials"] == k - 1 and m["text"] == cc.line()
+    assert "plant condition's cover: trial" in res.summary()
+
+
+def test_the_pd_law_is_not_checked_and_a_model_based_law_is(short_painting):
+    """The PD law has no proof over a cover: nothing checked, no line, metrics null. The
+    fixed-step gradient law's plant condition is proven over the trial cover: its trials are
+    checked by default (painting's trials stay well inside: theta2 error ~1e-3 rad)."""
+    spec, setup = short_painting
+    res = simulate(spec, setup=setup, iterations=2, progress=False, backend="vm")
+    assert res.cover_check is None and res.metrics()["trial_cover"] is None
+    assert "cover" not in res.summary()
+    g = dataclasses.replace(spec, ilc=dataclasses.replace(spec.ilc, law="gradient",
+                                                          norm_iterations=10))
+    gsetup = dataclasses.replace(setup, spec=g)
+    res = simulate(g, setup=gsetup, iterations=2, progress=False, backend="vm")
+    cc = res.cover_check
+    assert cc is not None and cc.first_left is None and cc.trials == 2
+    assert (cc.cover.theta2_min_rad, cc.cover.theta2_max_rad) == (
+        sim.trial_cover(gsetup).theta2_min_rad, sim.trial_cover(gsetup).theta2_max_rad)
+    assert cc.largest_error_rad < 0.01
+    line = [ln for ln in res.summary().splitlines() if "cover" in ln]
+    assert line == ["plant condition's cover: " + cc.line()]
+    ls = dataclasses.replace(g, ilc=dataclasses.replace(g.ilc, step_rule="line-search"))
+    law = sim.learning_law(dataclasses.replace(setup, spec=ls), backend="vm")
+    assert sim.proven_cover(law, dataclasses.replace(setup, spec=ls)) is None  # no proof
+
+
+def test_a_trial_that_blows_up_is_outside_the_cover():
+    """cover_exit on samples that are not finite: outside (and no error from the radius)."""
+    from rcopt.learning.plant_symbol import reference_cover
+
+    q = np.stack([np.zeros(4), np.linspace(-1.0, -0.7, 4)], axis=1)
+    c = reference_cover(q, np.zeros((4, 2)), 0.1, margin_rad=0.1)
+    bad = q.copy()
+    bad[2:] = np.nan
+    assert sim.cover_exit(c, q, np.zeros((4, 2)), 0.1) is None
+    assert sim.cover_exit(c, bad, bad, 0.1) == 2
