@@ -407,6 +407,32 @@ class StabilityReport:
                          self.saturation["text"]])
         return rows
 
+    def law_rows(self) -> list[list[str]]:
+        """Rows ``[check, certified, numbers, detail]`` of the learning law that runs when it
+        is not the PD law (:attr:`law`, :func:`with_learning_law`): one per condition, and,
+        after ``rcopt design``, whether its simulated trials stayed in the cover its plant
+        condition is proven over (the trials 1..k the proof covers). Empty for the PD law."""
+        lw = self.law
+        if lw is None or lw.get("name") == "pd":
+            return []
+        rows: list[list[str]] = []
+        for c in lw["conditions"]:
+            value, limit = c.get("value"), c.get("limit")
+            numbers = ("-" if value is None else f"{value:.6g}"
+                       + ("" if limit is None else f" vs limit {limit:.6g}"))
+            verdict = ("not analysed" if c["status"] == "not analysed"
+                       else ("holds" if c["holds"] else "FAILS") + f" ({c['status']})")
+            rows.append([f"learning law {lw['name']}, {c['scope']}",
+                         "yes" if c["holds"] and c["status"] == "proven" else "no", numbers,
+                         f"{c['condition']}: {verdict}: {c.get('reason', '')}"])
+        tc = lw.get("trials_in_cover")
+        if tc:
+            n, k = tc["trials"], tc["covered_trials"]
+            rows.append([f"learning law {lw['name']}, trials in its plant condition's cover",
+                         "-", f"all {n} trials" if k == n else f"trials 1..{k} of {n}"
+                         if k else f"none of {n} trials", f"{tc['method']}: {tc['text']}"])
+        return rows
+
     def summary(self) -> str:
         """Lines for the terminal: each certificate, the learning law of every joint, caveats."""
 
@@ -500,6 +526,9 @@ class StabilityReport:
                            else ("holds" if c["holds"] else "FAILS") + f" ({c['status']})")
                 lines.append(f"    {c['scope']}: {c['condition']}: {verdict}: {c['reason']}")
             lines += [f"    not checked: {t}" for t in lw["not_checked"]]
+            tc = lw.get("trials_in_cover")
+            if tc:  # rcopt design: the simulated trials against the plant condition's cover
+                lines.append(f"    simulated trials ({tc['method']}): {tc['text']}")
         lines += [f"  caveat: {c}" for c in self.caveats]
         lines.append(self.verdict_line())
         return "\n".join(lines)
@@ -1698,6 +1727,21 @@ def render_markdown(report: StabilityReport, *, figure: str | None = FIGURE) -> 
                 "plant of the file."
             )
         lines += ["", "The sections below are for the nominal model.", ""]
+    lw = report.law
+    if lw is not None and lw.get("name") != "pd":  # the law that runs decides the learning part
+        lines += [f"### The learning law that runs: {lw['name']}", "",
+                  ("Certified" if lw["certified"] else "Not certified") + f" for {report.scope} "
+                  "(the learning-law sections for the PD law of [ilc] kp, kd, Delta_s do not "
+                  "decide).", ""]
+        for c in lw["conditions"]:
+            verdict = ("not analysed" if c["status"] == "not analysed"
+                       else ("holds" if c["holds"] else "FAILS") + f" ({c['status']})")
+            lines.append(f"- {c['scope']}: {c['condition']}: **{verdict}**: {c['reason']}")
+        lines += [f"- Not checked: {t}" for t in lw["not_checked"]]
+        tc = lw.get("trials_in_cover")
+        if tc:
+            lines.append(f"- Simulated trials ({tc['method']}): {tc['text']}")
+        lines.append("")
     lines += [
         "### Error system (formulation.md §2, corrected Eq. 17 of [1])",
         "",

@@ -75,6 +75,10 @@ __all__ = [
     "trial_cover",
 ]
 
+#: How :func:`law_conditions`'s line on the trials after the first begins (``rcopt design``
+#: checks them on the simulated trials and moves the line to what is checked).
+LATER_TRIALS_NOT_CHECKED = "that the trials after the first stay in the plant condition's cover"
+
 #: RMS error levels (rad) whose first trial the comparison reports.
 LEVELS_RAD = (1e-5, 1e-6)
 
@@ -400,7 +404,7 @@ def law_conditions(
     proven_over = None
     if plant_cond.status == "proven (long-horizon symbol)" and cover.margin_rad > 0:
         proven_over = cover
-        not_checked += (f"that the trials after the first stay in the plant condition's cover "
+        not_checked += (f"{LATER_TRIALS_NOT_CHECKED} "
                         f"(theta2 error below {cover.margin_rad:g} rad): rcopt simulate and "
                         "rcopt design check every simulated trial and say which trials the "
                         "proof covers",)

@@ -50,7 +50,13 @@ from rcopt.errors import (
     RcoptError,
     SolverError,
 )
-from rcopt.law_comparison import LawComparison, certify_law, compare_laws, law_conditions
+from rcopt.law_comparison import (
+    LATER_TRIALS_NOT_CHECKED,
+    LawComparison,
+    certify_law,
+    compare_laws,
+    law_conditions,
+)
 from rcopt.problem import PLACEMENTS, SPLINE_METHODS, ProblemSpec
 from rcopt.robot import RobotModel
 from rcopt.simulation import SimulationResult, simulate
@@ -794,6 +800,49 @@ def _stay_in_box(
     return dataclasses.replace(stab, coverage=(*stab.coverage, ("task's joint box", stays)))
 
 
+def _trials_in_cover(
+    stab: StabilityReport | BoxCertificate | None, best: MethodResult | None
+) -> StabilityReport | BoxCertificate | None:
+    """The certificate with the check of the trials against its plant condition's cover.
+
+    A gradient or norm-optimal law's plant condition is proven over the configurations of the
+    certified trial (the best method's: :func:`rcopt.law_comparison.law_conditions`,
+    ``law["cover"]``); its simulation checked every trial against the same cover
+    (:attr:`rcopt.simulation.SimulationResult.cover_check`). The law's part gets
+    ``"trials_in_cover"``: the method, the trials 1..k the proof covers and the sentence, or,
+    where the simulation's cover is not the proven one, nothing. The verdict is unchanged (the
+    plant condition does not certify: it is the long-horizon symbol's); a trial that leaves
+    the cover narrows what the proof covers, it does not fail the run."""
+    if not isinstance(stab, StabilityReport) or stab.law is None or best is None:
+        return stab
+    proven, check = stab.law.get("cover"), best.simulation.cover_check
+    if proven is None or check is None:
+        return stab
+    c = check.cover
+    if not (abs(c.theta2_min_rad - proven["theta2_min_rad"]) <= 1e-12
+            and abs(c.theta2_max_rad - proven["theta2_max_rad"]) <= 1e-12):
+        return stab
+    # what rcopt verify leaves to the simulation is now checked: it moves to "checked"
+    later = [t for t in stab.law["not_checked"] if t.startswith(LATER_TRIALS_NOT_CHECKED)]
+    law = {**stab.law, "trials_in_cover": {"method": best.method, **check.as_dict()},
+           "checked": [*stab.law["checked"], f"the simulated trials of {best.method} against "
+                       f"the plant condition's cover: {check.line()}"],
+           "not_checked": [t for t in stab.law["not_checked"] if t not in later]}
+    return dataclasses.replace(stab, law=law)
+
+
+def _cover_message(sim: SimulationResult) -> str:
+    """The simulation stage's words on the plant condition's cover ("" without a check)."""
+    cc = sim.cover_check
+    if cc is None:
+        return ""
+    if cc.first_left is None:
+        return "; every trial in the plant condition's cover"
+    return (f"; trial {cc.first_left} left the plant condition's cover (the proof covers "
+            + ("no trial" if cc.covered_trials == 0 else f"trials 1..{cc.covered_trials}")
+            + ")")
+
+
 def _describe_design(ref: ReferenceDesign, note: str = "") -> str:
     s = ref.solver
     if ref.method == "rest_to_rest":
@@ -1043,7 +1092,8 @@ def design(
         stage_s["simulation"] = time.perf_counter() - t0
         emit("simulation", method, "done", stage_s["simulation"],
              f"RMS {sim.rms_rad[0]:.3g} -> {sim.rms_rad[-1]:.3g} rad over {sim.n_trials} trials"
-             + ("" if diverged_at is None else f", DIVERGED at trial {diverged_at}"))
+             + ("" if diverged_at is None else f", DIVERGED at trial {diverged_at}")
+             + _cover_message(sim))
         for k, v in stage_s.items():
             timings[k] += v
         results[ref.method] = MethodResult(
@@ -1121,6 +1171,7 @@ def design(
              + ")")
     stab, stab_note = certified
     stab = _stay_in_box(stab, results)
+    stab = _trials_in_cover(stab, None if best is None else results[best.method])
     timings["total"] = time.perf_counter() - t_total
     return DesignResult(
         spec=spec, arm=arm, placement=placement, iterations=n_trials, methods=results,

@@ -173,6 +173,7 @@ def _method_dict(m: MethodResult) -> dict[str, Any]:
             "sample_time_s": sim.sample_time_s,
             "build_s": sim.build_s,
             "wall_s": sim.wall_s,
+            "trial_cover": None if sim.cover_check is None else sim.cover_check.as_dict(),
         },
         "placements": {
             p: {
@@ -472,6 +473,8 @@ def _stability_rows(result: DesignResult) -> tuple[tuple[str, ...], ...]:
         rows.append(("ILC", "no", "-", s.ilc.reason))
     # the plant (or set) parts, robustness, observer, torque limit
     rows += [tuple(r) for r in s.plant_rows()]
+    # the learning law that runs, when it is not the PD law: its conditions, its trials' cover
+    rows += [tuple(r) for r in s.law_rows()]
     return tuple(rows)
 
 

@@ -836,7 +836,15 @@ def cover_exit(cover: ConfigurationCover, q: Any, dq: Any, sample_time_s: float)
     rate = np.abs(np.asarray(dq, dtype=float)[:, 1])
     rate = rate[np.isfinite(rate)]  # a sample that is not finite is outside anyway
     radius = 0.5 * float(sample_time_s) * float(rate.max()) if rate.size else 0.0
-    out = np.flatnonzero(~cover.contains(q, radius))
+    q = np.asarray(q, dtype=float)
+    th = q[:, 1]
+    # a sample whose theta2 +- r lies in the cover's interval is covered (cos_range is the
+    # exact range of cos over the interval); only the others need the range of cos
+    maybe = np.flatnonzero(~((th - radius >= cover.theta2_min_rad)
+                             & (th + radius <= cover.theta2_max_rad)))
+    if not maybe.size:
+        return None
+    out = maybe[~cover.contains(q[maybe], radius)]
     return int(out[0]) if out.size else None
 
 
@@ -880,16 +888,18 @@ class CoverCheck:
         means."""
         c = self.cover
         cover = (f"the plant condition's trial cover (theta2 in [{c.theta2_min_rad:.4f}, "
-                 f"{c.theta2_max_rad:.4f}] rad: the reference's range +- {c.margin_rad:g} rad "
-                 "and its motion between samples)")
+                 f"{c.theta2_max_rad:.4f}] rad: the reference's range +- {c.margin_rad:g} rad)")
         if self.first_left is None:
             every = "the trial" if self.trials == 1 else f"all {self.trials} trials"
             return (f"{every} stayed in {cover} at every sample, with the motion between "
                     f"samples (largest theta2 error {self.largest_error_rad:.3g} rad)")
         k = self.first_left
-        covers = ("covers none of the trials" if k == 1 else
+        covers = ("covers none of the trials (where the plant's first trial leaves it, "
+                  "rcopt verify proves every configuration instead)" if k == 1 else
                   "covers trial 1 only" if k == 2 else f"covers trials 1..{k - 1}")
-        after = ("" if k == self.trials else f" nor the trials after it ({k + 1}..{self.trials})")
+        n = self.trials
+        after = ("" if k == n else f" nor trial {n} after it" if k + 1 == n
+                 else f" nor the trials after it ({k + 1}..{n})")
         return (f"trial {k} of {self.trials} left {cover} at t = {self.left_t_s:.4g} s (theta2 = "
                 f"{self.left_theta2_rad:.4f} rad, theta2 error {self.left_error_rad:.3g} rad; "
                 f"{self.n_left} of the {self.trials} trials left it): the proof over that cover "
@@ -1077,6 +1087,7 @@ class SimulationResult:
             f"range per joint), ratio {self.rms_rad[-1] / self.rms_rad[0]:.3g}",
         ] if self.n_trials > 1 else []) + [
             self._floor_line(),
+            *([] if self.cover_check is None else [self.cover_check.line()]),
             "observer error (RMS, last trial): "
             + ", ".join(f"{v:.3g}" for v in self.observer_error_rms_Nm[-1]) + " N m",
             f"wall {self.wall_s:.3g} s, {self.per_step_ns:.0f} ns per RK4 step "
@@ -1084,9 +1095,7 @@ class SimulationResult:
         ] + ([
             f"learning updates: median {np.median(self.update_s) * 1e3:.3g} ms "
             f"(law build {self.law_build_s:.2g} s)"
-        ] if self.law_build_s > 0 and self.update_s.size else []) + ([
-            "plant condition's cover: " + self.cover_check.line()
-        ] if self.cover_check is not None else []))
+        ] if self.law_build_s > 0 and self.update_s.size else []))
 
 
     def _floor_line(self) -> str:

@@ -401,3 +401,56 @@ def test_stability_in_a_worker_gives_the_same_design(tmp_path, scope, torque_lim
     assert "codegen" not in done.message
     assert ("beside the references, simulations" in done.message) == early
     assert done.elapsed_s == beside.timings_s["stability"] > 0
+
+
+def test_trials_in_cover_only_for_the_cover_the_proof_is_over(run):
+    """pipeline._trials_in_cover attaches the best method's check only where the certificate's
+    plant condition is proven over the same cover; otherwise (no proven cover, another cover,
+    the PD law) the certificate is returned as it is."""
+    from rcopt.learning.plant_symbol import reference_cover
+    from rcopt.pipeline import _trials_in_cover
+    from rcopt.simulation import CoverCheck
+
+    res, _ = run
+    m = res.methods["cubic"]
+    assert _trials_in_cover(res.stability, m) is res.stability  # PD law: no law part
+    q = np.stack([np.zeros(3), np.linspace(-1.0, -0.8, 3)], axis=1)
+    cover = reference_cover(q, np.zeros((3, 2)), 0.1, margin_rad=0.1)
+    check = CoverCheck(cover=cover, trials=3, first_left=None, left_t_s=None,
+                       left_theta2_rad=None, left_error_rad=None, n_left=0,
+                       largest_error_rad=1e-3)
+    m = dataclasses.replace(m, simulation=dataclasses.replace(m.simulation, cover_check=check))
+    law = {"name": "gradient", "conditions": [], "checked": [], "not_checked": [],
+           "cover": None}
+    stab = dataclasses.replace(res.stability, law=law)
+    assert _trials_in_cover(stab, m) is stab  # proven over every configuration (or unproven)
+    other = {"theta2_min_rad": cover.theta2_min_rad - 0.01,
+             "theta2_max_rad": cover.theta2_max_rad}
+    stab = dataclasses.replace(res.stability, law={**law, "cover": other})
+    assert _trials_in_cover(stab, m) is stab  # another trial's cover
+    same = {"theta2_min_rad": cover.theta2_min_rad, "theta2_max_rad": cover.theta2_max_rad}
+    got = _trials_in_cover(dataclasses.replace(res.stability, law={**law, "cover": same}), m)
+    assert got.law["trials_in_cover"]["covered_trials"] == 3
+    assert got.certified == res.stability.certified  # the verdict is not changed
+
+
+@pytest.mark.slow
+def test_a_gradient_design_checks_its_trials_against_the_proven_cover(tmp_path):
+    """End to end (about 20 s): rcopt design with [ilc].law = "gradient" proves the plant
+    condition over the trial's cover, checks every simulated trial against it and says so in
+    the stage line, the certificate and metrics.json."""
+    from rcopt.report import metrics_dict
+
+    spec = load_problem(variant(tmp_path, {
+        **SMALL, "iterations = 80\n": 'iterations = 80\nlaw = "gradient"\n'}))
+    events: list[StageEvent] = []
+    res = design(spec, methods=["rational"], iterations=2, codegen=False,
+                 progress=events.append)
+    sim_line = [e.line() for e in events if e.stage == "simulation" and e.state == "done"]
+    assert sim_line and sim_line[0].endswith("every trial in the plant condition's cover")
+    tc = res.stability.law["trials_in_cover"]
+    cover = res.stability.law["cover"]
+    assert tc["first_left"] is None and tc["covered_trials"] == 2 and cover["margin_rad"] == 0.1
+    assert tc["theta2_min_rad"] == cover["theta2_min_rad"]
+    assert tc["text"] in res.stability.summary()
+    assert metrics_dict(res)["stability"]["law"]["trials_in_cover"]["trials"] == 2

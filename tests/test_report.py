@@ -589,3 +589,62 @@ def test_cli_exit_1_when_a_method_diverges_and_the_report_says_so(tmp_path, caps
     assert metrics["verdict"]["best_method"] is None
     assert metrics["verdict"]["methods_diverged"] == ["rational"]
     assert 'class="verdict bad"' in (out / "report.html").read_text()
+
+
+def _with_trial_cover(result: DesignResult, *, leaves: bool) -> DesignResult:
+    """``result`` as a gradient design whose plant condition is proven over the cubic trial's
+    cover, the cubic trials checked against it (trial 2 of 3 leaving when ``leaves``): the
+    certificate's law part as law_conditions and pipeline._trials_in_cover write it."""
+    from rcopt.law_comparison import LATER_TRIALS_NOT_CHECKED
+    from rcopt.pipeline import _trials_in_cover
+    from rcopt.simulation import CoverCheck, trial_cover
+    from rcopt.trial import trial_setup
+
+    m = result.methods["cubic"]
+    cover = trial_cover(trial_setup(result.spec, m.reference.trajectory))
+    check = CoverCheck(cover=cover, trials=3, first_left=2 if leaves else None,
+                       left_t_s=1.5 if leaves else None, left_theta2_rad=-2.5 if leaves else None,
+                       left_error_rad=0.12 if leaves else None, n_left=2 if leaves else 0,
+                       largest_error_rad=0.13 if leaves else 1e-3)
+    m = dataclasses.replace(m, simulation=dataclasses.replace(m.simulation, cover_check=check))
+    law = {"name": "gradient", "certified": False, "holds": True, "conditions": [],
+           "checked": [], "jacobian_norm": None, "pd_analysis": "-",
+           "not_checked": [f"{LATER_TRIALS_NOT_CHECKED} (theta2 error below 0.1 rad)", "other"],
+           "cover": {"theta2_min_rad": cover.theta2_min_rad,
+                     "theta2_max_rad": cover.theta2_max_rad, "cos_range": list(cover.cos_range),
+                     "margin_rad": cover.margin_rad, "label": cover.label}}
+    stab = _trials_in_cover(dataclasses.replace(result.stability, law=law), m)
+    return dataclasses.replace(result, stability=stab,
+                               methods={**result.methods, "cubic": m})
+
+
+@pytest.mark.parametrize("leaves", [False, True])
+def test_the_report_says_which_trials_the_plant_conditions_proof_covers(result, tmp_path,
+                                                                        leaves):
+    """A gradient design's certificate, report and metrics.json carry the check of the
+    simulated trials against the cover its plant condition is proven over: all trials, or
+    "trials 1..k" and what that means, with the first trial that left and where."""
+    res = _with_trial_cover(result, leaves=leaves)
+    law = res.stability.law
+    tc = law["trials_in_cover"]
+    assert tc["method"] == "cubic" and tc["covered_trials"] == (1 if leaves else 3)
+    assert law["not_checked"] == ["other"]  # the later trials are checked now
+    assert law["checked"][-1].startswith("the simulated trials of cubic against")
+    summary = res.stability.summary()
+    assert f"simulated trials (cubic): {tc['text']}" in summary
+    folder = write_report(res, tmp_path / "report")
+    metrics = json.loads((folder / "metrics.json").read_text())
+    jsonschema.validate(metrics, SCHEMA)
+    assert metrics["stability"]["law"]["trials_in_cover"]["first_left"] == (2 if leaves else None)
+    assert metrics["methods"]["cubic"]["simulation"]["trial_cover"]["text"] == tc["text"]
+    assert metrics["methods"]["rational"]["simulation"]["trial_cover"] is None  # the PD law's
+    rows = {r[0]: r for r in md_table((folder / "report.md").read_text(), "Stability")}
+    row = rows["learning law gradient, trials in its plant condition's cover"]
+    if leaves:
+        assert row[2] == "trials 1..1 of 3"
+        assert "trial 2 of 3 left the plant condition's trial cover (theta2 in" in row[3]
+        assert "at t = 1.5 s (theta2 = -2.5000 rad, theta2 error 0.12 rad" in row[3]
+        assert "covers trial 1 only; it does not cover trial 2 nor trial 3 after it" in row[3]
+    else:
+        assert row[2] == "all 3 trials" and "all 3 trials stayed in" in row[3]
+    assert tc["text"] in (folder / "stability" / "stability.md").read_text()

@@ -632,12 +632,13 @@ def test_every_trial_is_checked_against_the_cover_and_the_first_to_leave_is_name
     assert cc.left_theta2_rad < tight.theta2_min_rad + 1e-3 and cc.left_error_rad > 0
     assert f"trial {k} of 5 left the plant condition's trial cover" in cc.line()
     assert (f"covers trials 1..{k - 1}" if k > 2 else "covers trial 1 only") in cc.line()
-    assert f"nor the trials after it ({k + 1}..5)" in cc.line()
+    assert (f"nor the trials after it ({k + 1}..5)" if k < 4 else "nor trial 5 after it"
+            ) in cc.line()
     assert sim.cover_exit(tight, res.last.q, res.last.dq, setup.sample_time_s) is not None
     assert sim.cover_exit(tight, res.first.q, res.first.dq, setup.sample_time_s) is None
     m = res.metrics()["trial_cover"]
     assert m["first_left"] == k and m["covered_trials"] == k - 1 and m["text"] == cc.line()
-    assert "plant condition's cover: trial" in res.summary()
+    assert f"trial {k} of 5 left the plant condition's trial cover" in res.summary()
 
 
 def test_the_pd_law_is_not_checked_and_a_model_based_law_is(short_painting):
@@ -658,7 +659,7 @@ def test_the_pd_law_is_not_checked_and_a_model_based_law_is(short_painting):
         sim.trial_cover(gsetup).theta2_min_rad, sim.trial_cover(gsetup).theta2_max_rad)
     assert cc.largest_error_rad < 0.01
     line = [ln for ln in res.summary().splitlines() if "cover" in ln]
-    assert line == ["plant condition's cover: " + cc.line()]
+    assert line == [cc.line()] and line[0].startswith("all 2 trials stayed in the plant")
     ls = dataclasses.replace(g, ilc=dataclasses.replace(g.ilc, step_rule="line-search"))
     law = sim.learning_law(dataclasses.replace(setup, spec=ls), backend="vm")
     assert sim.proven_cover(law, dataclasses.replace(setup, spec=ls)) is None  # no proof
@@ -674,3 +675,24 @@ def test_a_trial_that_blows_up_is_outside_the_cover():
     bad[2:] = np.nan
     assert sim.cover_exit(c, q, np.zeros((4, 2)), 0.1) is None
     assert sim.cover_exit(c, bad, bad, 0.1) == 2
+
+
+def test_cover_exit_agrees_with_the_range_of_cos_at_every_sample():
+    """cover_exit's shortcut (theta2 +- r inside the cover's interval) gives the first sample
+    that ConfigurationCover.contains rejects, on seeded random trials near the cover's ends
+    and beyond 2 pi (where cos comes back into range)."""
+    from rcopt.learning.plant_symbol import reference_cover
+
+    rng = np.random.default_rng(16)
+    ref = np.stack([np.zeros(50), np.linspace(-2.0, -1.0, 50)], axis=1)
+    c = reference_cover(ref, np.zeros((50, 2)), 0.1, margin_rad=0.05)
+    hits = 0
+    for _ in range(200):
+        q = ref + rng.normal(0.0, 0.03, ref.shape)
+        q[rng.integers(50), 1] += 2.0 * np.pi * rng.integers(-1, 2)
+        dq = rng.normal(0.0, 1.0, ref.shape)
+        r = 0.5 * 0.01 * np.max(np.abs(dq[:, 1]))
+        naive = np.flatnonzero(~c.contains(q, r))
+        assert sim.cover_exit(c, q, dq, 0.01) == (int(naive[0]) if naive.size else None)
+        hits += naive.size > 0
+    assert 20 < hits < 180  # both outcomes are exercised
