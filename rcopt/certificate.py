@@ -425,6 +425,11 @@ class StabilityReport:
             rows.append([f"learning law {lw['name']}, {c['scope']}",
                          "yes" if c["holds"] and c["status"] == "proven" else "no", numbers,
                          f"{c['condition']}: {verdict}: {c.get('reason', '')}"])
+        ft = lw.get("finite_trial")
+        if ft:
+            rows.append([f"learning law {lw['name']}, finite trial (estimated)", "no",
+                         "-" if ft.get("value") is None else
+                         f">= {ft['value']:.9g} vs limit {ft['limit']:g}", ft["text"]])
         tc = lw.get("trials_in_cover")
         if tc:
             n, k = tc["trials"], tc["covered_trials"]
@@ -525,6 +530,8 @@ class StabilityReport:
                 verdict = ("not analysed" if c["status"] == "not analysed"
                            else ("holds" if c["holds"] else "FAILS") + f" ({c['status']})")
                 lines.append(f"    {c['scope']}: {c['condition']}: {verdict}: {c['reason']}")
+            if lw.get("finite_trial"):  # rcopt verify --finite-trial: beside the symbol
+                lines.append(f"    {lw['finite_trial']['text']}")
             lines += [f"    not checked: {t}" for t in lw["not_checked"]]
             tc = lw.get("trials_in_cover")
             if tc:  # rcopt design: the simulated trials against the plant condition's cover
@@ -1737,6 +1744,8 @@ def render_markdown(report: StabilityReport, *, figure: str | None = FIGURE) -> 
             verdict = ("not analysed" if c["status"] == "not analysed"
                        else ("holds" if c["holds"] else "FAILS") + f" ({c['status']})")
             lines.append(f"- {c['scope']}: {c['condition']}: **{verdict}**: {c['reason']}")
+        if lw.get("finite_trial"):
+            lines.append(f"- {lw['finite_trial']['text']}")
         lines += [f"- Not checked: {t}" for t in lw["not_checked"]]
         tc = lw.get("trials_in_cover")
         if tc:

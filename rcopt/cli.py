@@ -289,6 +289,13 @@ def _add_verify(p: argparse.ArgumentParser) -> None:
         "the task's (the path's inverse kinematics +- 0.1 rad, as rcopt design; whether the "
         "trials stay in it is checked by design, not by verify)",
     )
+    p.add_argument(
+        "--finite-trial",
+        action="store_true",
+        help="[ilc].law gradient or norm-optimal: also estimate the plant condition at the "
+        "trial's own size N (Lanczos, a lower bound; 4-10 s on painting) beside the proven "
+        "long-horizon symbol",
+    )
 
 
 def _add_scope(p: argparse.ArgumentParser) -> None:
@@ -331,6 +338,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
             "inverse kinematics); expected a problem file with a 3-D [path], or --box urdf."
         )
     _require_scope(spec, args.scope)
+    if args.finite_trial:  # refused for the PD law before any work
+        from rcopt.law_comparison import check_finite_trial
+
+        check_finite_trial(spec)
     if args.out is not None:
         _check_out(args.out, force=args.force)
     _preflight(spec, "verify")
@@ -359,14 +370,14 @@ def _cmd_verify(args: argparse.Namespace) -> int:
             if spec.ilc.law != "pd":  # the law that runs decides (certificate.json's "law")
                 from rcopt.law_comparison import certify_law
 
-                report = certify_law(report, spec)
+                report = certify_law(report, spec, finite_trial=args.finite_trial)
     _interrupt.raise_if_interrupted()
     print(report.summary())
     certified = report.certified
     if spec.ilc.law != "pd" and getattr(report, "law", None) is None:  # URDF: PD law's part
         from rcopt.law_comparison import law_conditions
 
-        cond = law_conditions(spec)
+        cond = law_conditions(spec, finite_trial=args.finite_trial)
         print("\n".join(cond.lines()))
         certified = certified and cond.holds
     if args.out is not None:

@@ -324,12 +324,39 @@ class LawConditions:
     Whether the simulated trials stay in it is checked by :func:`rcopt.simulation.simulate`
     (:class:`rcopt.simulation.CoverCheck`)."""
 
+    finite_trial: LawConvergence | None = None
+    """With ``finite_trial=True`` (``rcopt verify --finite-trial``): the plant's condition at
+    the trial's own size N, :func:`plant_condition` with ``method="lanczos"``, beside the
+    long-horizon symbol that :attr:`conditions` proves: status "estimated" (a Lanczos lower
+    bound of the finite trial's norm: it can show a violation, never prove the condition),
+    not one of :attr:`conditions` (it does not decide); None otherwise."""
+    finite_trial_s: float | None = None
+    """Wall time of :attr:`finite_trial`, s."""
+    n_samples: int | None = None
+    """N + 1, the samples of the trial :attr:`finite_trial` is of."""
+    finite_trial_note: str = ""
+    """With ``finite_trial=True`` where there is nothing to estimate beside the plant
+    condition (it is the estimate already, or not analysed): why; else ``""``."""
+
+    def finite_trial_line(self) -> str | None:
+        """The finite trial's estimate in one line, labelled as such (None without it)."""
+        f = self.finite_trial
+        if f is None:
+            return self.finite_trial_note or None
+        return finite_trial_text(f.as_dict(), self.n_samples, self.finite_trial_s)
+
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: name, holds, each condition (value, limit, margin, status, scope,
-        holds, reason; non-finite numbers as None), what is checked and what is not, and the
-        cover the plant's condition is proven over (None: every configuration, or none)."""
+        holds, reason; non-finite numbers as None), what is checked and what is not, the
+        cover the plant's condition is proven over (None: every configuration, or none), and
+        with ``finite_trial`` the estimate at the trial's size (``n_samples``, ``wall_s``,
+        ``text``)."""
         c = self.cover
+        f = self.finite_trial
         return {"name": self.law, "holds": self.holds,
+                "finite_trial": None if self.finite_trial_line() is None else {
+                    **({} if f is None else f.as_dict()), "n_samples": self.n_samples,
+                    "wall_s": self.finite_trial_s, "text": self.finite_trial_line()},
                 "conditions": [c.as_dict() for c in self.conditions],
                 "checked": list(self.checked), "not_checked": list(self.not_checked),
                 "jacobian_norm": self.jacobian_norm,
@@ -344,12 +371,34 @@ class LawConditions:
                 + ("the checked conditions hold" if self.holds else "a checked condition FAILS"))
         scope = ("  (the certificate's ILC analysis above is the PD law's, of [ilc] kp, kd, "
                  f"Delta_s; the law that runs is {self.law}, checked here)")
+        fin = self.finite_trial_line()
         return ([head, scope] + [f"  checked: {c}" for c in self.checked]
+                + ([] if fin is None else [f"  {fin}"])
                 + [f"  not checked: {c}" for c in self.not_checked])
 
 
+def finite_trial_text(cond: Mapping[str, Any], n_samples: int | None,
+                      wall_s: float | None) -> str:
+    """``rcopt verify --finite-trial``'s line: the Lanczos estimate of the plant's condition
+    at the trial's size (``cond``: :meth:`LawConvergence.as_dict` of :func:`plant_condition`
+    with ``method="lanczos"``), labelled as an estimate beside the long-horizon symbol."""
+    value = cond.get("value")
+    size = "" if n_samples is None else f" (N + 1 = {n_samples} samples)"
+    took = "" if wall_s is None else f"; {wall_s:.3g} s"
+    if cond.get("status") != "estimated" or value is None:
+        return (f"finite trial{size}: {cond.get('condition')}: {cond.get('status')}: "
+                f"{cond.get('reason')}{took}")
+    verdict = ("not refuted" if cond.get("holds") else "REFUTED (the lower bound is above the "
+               "limit: the finite trial's error map expands)")
+    return (f"finite trial{size}, beside the long-horizon symbol: {cond['condition']}: "
+            f"ESTIMATED lower bound {value:.9g} of the norm at the trial's size (limit "
+            f"{cond.get('limit'):g}): {verdict}; a Lanczos estimate can refute the condition, "
+            f"never prove it (scope {cond.get('scope')}{took})")
+
+
 def law_conditions(
-    spec: ProblemSpec, *, setup: TrialSetup | None = None, backend: str = "auto"
+    spec: ProblemSpec, *, setup: TrialSetup | None = None, backend: str = "auto",
+    finite_trial: bool = False,
 ) -> LawConditions:
     r"""Check the convergence condition of ``[ilc].law`` that can be checked today.
 
@@ -373,6 +422,11 @@ def law_conditions(
     its margin, but it does not certify the finite trial), or, where that analysis does not
     cover the loop, the Lanczos estimate at the trial's size (a lower bound of the norm, so
     shown but never certifying). Not checked: the linearisation around later trials.
+
+    With ``finite_trial`` (``rcopt verify --finite-trial``) and a plant condition proven by
+    the symbol, also the Lanczos estimate at the trial's own size N beside it
+    (:attr:`LawConditions.finite_trial`: shown, labelled as an estimate, not deciding; about
+    4-10 s on painting, so not by default).
     """
     name = spec.ilc.law
     if name == "pd":
@@ -387,6 +441,18 @@ def law_conditions(
         if law.step_rule == "norm":
             step = law.step_fraction / est0.norm**2
     plant_cond = plant_condition(law, setup, backend=backend, step_size=step)
+    finite: dict[str, Any] = {}
+    if finite_trial and plant_cond.status == "proven (long-horizon symbol)":
+        t_fin = time.perf_counter()
+        fin = plant_condition(law, setup, backend=backend, method="lanczos")
+        finite = {"finite_trial": fin, "finite_trial_s": time.perf_counter() - t_fin,
+                  "n_samples": setup.n_steps + 1}
+    elif finite_trial:  # nothing to put beside it: say why
+        finite = {"n_samples": setup.n_steps + 1, "finite_trial_note": (
+            "finite trial: the plant condition above is already the Lanczos estimate at the "
+            "trial's size (the long-horizon symbol does not analyse this loop)"
+            if plant_cond.status == "estimated" else
+            f"finite trial: not analysed, as the plant condition above ({plant_cond.reason})")}
     if plant_cond.status == "proven (long-horizon symbol)":
         cover = plant_cond.details.configurations
         first = ("the finite horizon of the trial on the plant: the plant condition is proven "
@@ -429,7 +495,8 @@ def law_conditions(
             f"||G||_2 < {est.norm * np.sqrt(2 / phi):.4g} (a factor {np.sqrt(2 / phi):.3g} "
             "above the estimate)",) if fixed else ())
         return LawConditions(law=name, holds=holds, checked=checked, not_checked=not_checked,
-                             jacobian_norm=est.norm, conditions=conds, cover=proven_over)
+                             jacobian_norm=est.norm, conditions=conds, cover=proven_over,
+                             **finite)
     assert isinstance(law, NormOptimalILC)
     tm = law.solver.trial_map
     pt = TrialPoint(x0=law.x0, d=np.zeros(shape), stages=law.stages, params=law.params)
@@ -465,7 +532,7 @@ def law_conditions(
     )
     return LawConditions(law=name, holds=holds, checked=(*checked, plant_cond.summary()),
                          not_checked=not_checked, jacobian_norm=est.norm,
-                         conditions=(*conds, plant_cond), cover=proven_over)
+                         conditions=(*conds, plant_cond), cover=proven_over, **finite)
 
 
 def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup,
@@ -630,7 +697,7 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
 
 
 def certify_law(report: Any, spec: ProblemSpec, *, setup: TrialSetup | None = None,
-                backend: str = "auto") -> Any:
+                backend: str = "auto", finite_trial: bool = False) -> Any:
     """The certificate of ``spec`` for the learning law that runs.
 
     ``report`` is :func:`rcopt.certificate.certify_problem`'s (the PD law's ILC analysis).
@@ -638,10 +705,32 @@ def certify_law(report: Any, spec: ProblemSpec, *, setup: TrialSetup | None = No
     :class:`~rcopt.certificate.StabilityReport` (a URDF arm's box certificate), it is returned
     unchanged; otherwise :func:`rcopt.certificate.with_learning_law` with
     :func:`law_conditions`: the law's own conditions decide the learning part.
+    ``finite_trial`` adds the plant condition's estimate at the trial's size
+    (:attr:`LawConditions.finite_trial`; ``rcopt verify --finite-trial``): refused for the
+    PD law, whose certificate analyses the finite trial already.
     """
+    if finite_trial:
+        check_finite_trial(spec)
     if spec.ilc.law == "pd" or not isinstance(report, StabilityReport):
         return report
-    return with_learning_law(report, law_conditions(spec, setup=setup, backend=backend))
+    return with_learning_law(report, law_conditions(spec, setup=setup, backend=backend,
+                                                    finite_trial=finite_trial))
+
+
+def check_finite_trial(spec: ProblemSpec) -> None:
+    """Refuse ``--finite-trial`` for the PD law (before any work): its certificate is of the
+    finite trial already.
+
+    Raises
+    ------
+    InputError
+        When ``[ilc].law`` is ``"pd"``.
+    """
+    if spec.ilc.law == "pd":
+        raise InputError(
+            f"--finite-trial with {spec.source}: [ilc].law = 'pd'; the PD law's certificate "
+            "is of the finite trial already (its lifted bound or symbol); expected [ilc].law "
+            "= 'gradient' or 'norm-optimal', or leave --finite-trial out.")
 
 
 def _plant_not_analysed(law: str, condition: str, reason: str) -> LawConvergence:
