@@ -179,6 +179,8 @@ class LawComparison:
                 "trial_mean_s": run.trial_mean_s,
                 "build_s": run.build_s,
                 "diverged_at": run.diverged_at,
+                "trial_cover": (None if sim.cover_check is None
+                                else sim.cover_check.as_dict()),
             }
         return {"task": self.task, "iterations": self.iterations, "method": self.method,
                 "laws": out, "wall_s": self.wall_s}
