@@ -377,7 +377,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     if spec.ilc.law != "pd" and getattr(report, "law", None) is None:  # URDF: PD law's part
         from rcopt.law_comparison import law_conditions
 
-        cond = law_conditions(spec, finite_trial=args.finite_trial)
+        cond = law_conditions(spec, finite_trial=True) if args.finite_trial else law_conditions(
+            spec)
         print("\n".join(cond.lines()))
         certified = certified and cond.holds
     if args.out is not None:
