@@ -424,11 +424,13 @@ class DesignResult:
         # the verdict with its scope (and the parts that cover less), then the nominal numbers
         head = s.verdict_line()
         if s.certified:
-            return True, f"Stability: {head}: nominal {decay}, {gain}, ILC {s.ilc.verdict}."
+            return True, (f"Stability: {head}: nominal {decay}, {gain}, ILC {s.ilc.verdict}"
+                          + _cover_clause(s) + ".")
         held = [text for cert, text in ((s.decay, decay), (s.gain_block, gain)) if cert.certified]
         return False, (
             f"Stability: {head}: nominal ILC {s.ilc.verdict}; {'; '.join(s.reasons)}"
-            + ("" if not held else f"; certified for the nominal model: {', '.join(held)}") + "."
+            + ("" if not held else f"; certified for the nominal model: {', '.join(held)}")
+            + _cover_clause(s) + "."
         )
 
     def _box_stability_line(self, s: BoxCertificate) -> tuple[bool, str]:
@@ -829,6 +831,18 @@ def _trials_in_cover(
                        f"the plant condition's cover: {check.line()}"],
            "not_checked": [t for t in stab.law["not_checked"] if t not in later]}
     return dataclasses.replace(stab, law=law)
+
+
+def _cover_clause(s: StabilityReport) -> str:
+    """The verdict's words where a simulated trial left the plant condition's cover (what the
+    proof then covers); "" when every trial stayed in it or nothing was checked."""
+    tc = (s.law or {}).get("trials_in_cover")
+    if not tc or tc["first_left"] is None:
+        return ""
+    k = tc["covered_trials"]
+    return (f"; the learning law's plant condition is proven over its trial's cover, which "
+            f"{tc['method']}'s trial {tc['first_left']} of {tc['trials']} left: the proof covers "
+            + ("none of its trials" if k == 0 else f"its trials 1..{k}") + " only")
 
 
 def _cover_message(sim: SimulationResult) -> str:

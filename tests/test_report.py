@@ -648,3 +648,6 @@ def test_the_report_says_which_trials_the_plant_conditions_proof_covers(result, 
     else:
         assert row[2] == "all 3 trials" and "all 3 trials stayed in" in row[3]
     assert tc["text"] in (folder / "stability" / "stability.md").read_text()
+    verdict = dict((text.split(":")[0], text) for _, text in res.verdict_lines())["Stability"]
+    assert ("which cubic's trial 2 of 3 left: the proof covers its trials 1..1 only" in verdict
+            ) is leaves
