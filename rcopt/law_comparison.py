@@ -70,7 +70,10 @@ __all__ = [
     "law_table",
     "plot_law_rms",
     "LawConditions",
+    "LATER_TRIALS_NOT_CHECKED",
     "law_conditions",
+    "check_finite_trial",
+    "finite_trial_text",
     "plant_condition",
     "trial_cover",
 ]
@@ -325,7 +328,6 @@ class LawConditions:
     when it is proven over every configuration, or not proven (estimated, not analysed).
     Whether the simulated trials stay in it is checked by :func:`rcopt.simulation.simulate`
     (:class:`rcopt.simulation.CoverCheck`)."""
-
     finite_trial: LawConvergence | None = None
     """With ``finite_trial=True`` (``rcopt verify --finite-trial``): the plant's condition at
     the trial's own size N, :func:`plant_condition` with ``method="lanczos"``, beside the
@@ -353,8 +355,7 @@ class LawConditions:
         cover the plant's condition is proven over (None: every configuration, or none), and
         with ``finite_trial`` the estimate at the trial's size (``n_samples``, ``wall_s``,
         ``text``)."""
-        c = self.cover
-        f = self.finite_trial
+        cov, f = self.cover, self.finite_trial
         return {"name": self.law, "holds": self.holds,
                 "finite_trial": None if self.finite_trial_line() is None else {
                     **({} if f is None else f.as_dict()), "n_samples": self.n_samples,
@@ -362,10 +363,10 @@ class LawConditions:
                 "conditions": [c.as_dict() for c in self.conditions],
                 "checked": list(self.checked), "not_checked": list(self.not_checked),
                 "jacobian_norm": self.jacobian_norm,
-                "cover": None if c is None else {
-                    "theta2_min_rad": c.theta2_min_rad, "theta2_max_rad": c.theta2_max_rad,
-                    "cos_range": list(c.cos_range), "margin_rad": c.margin_rad,
-                    "label": c.label}}
+                "cover": None if cov is None else {
+                    "theta2_min_rad": cov.theta2_min_rad, "theta2_max_rad": cov.theta2_max_rad,
+                    "cos_range": list(cov.cos_range), "margin_rad": cov.margin_rad,
+                    "label": cov.label}}
 
     def lines(self) -> list[str]:
         """The lines ``rcopt verify`` prints."""
@@ -428,7 +429,7 @@ def law_conditions(
     With ``finite_trial`` (``rcopt verify --finite-trial``) and a plant condition proven by
     the symbol, also the Lanczos estimate at the trial's own size N beside it
     (:attr:`LawConditions.finite_trial`: shown, labelled as an estimate, not deciding; about
-    4-10 s on painting, so not by default).
+    4 s on painting, so not by default).
     """
     name = spec.ilc.law
     if name == "pd":
