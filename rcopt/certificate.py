@@ -524,11 +524,15 @@ class StabilityReport:
             lw = self.law
             lines.append(f"  {'learning law that runs':<30} {lw['name']}: "
                          + ("certified" if lw["certified"] else "NOT CERTIFIED")
-                         + f" for {self.scope} (the ILC lines above are the PD law's, of "
+                         + f" for {self.scope}"
+                         + (f": {lw['why']}" if lw.get("why") else "")
+                         + " (the ILC lines above are the PD law's, of "
                          "[ilc] kp, kd, Delta_s, and do not decide)")
             for c in lw["conditions"]:
                 verdict = ("not analysed" if c["status"] == "not analysed"
-                           else ("holds" if c["holds"] else "FAILS") + f" ({c['status']})")
+                           else ("holds" if c["holds"] else "FAILS") + f" ({c['status']}"
+                           + ("" if c["status"] == "proven" or not c["holds"]
+                              else ": does not certify") + ")")
                 lines.append(f"    {c['scope']}: {c['condition']}: {verdict}: {c['reason']}")
             if lw.get("finite_trial"):  # rcopt verify --finite-trial: beside the symbol
                 lines.append(f"    {lw['finite_trial']['text']}")
@@ -1315,11 +1319,16 @@ def _certify_beside(
     )
 
 
-def _unproven_status(status: str) -> str:
-    """Why a condition that holds does not certify, in words (``status`` of a LawConvergence)."""
-    if status.startswith("proven (long-horizon symbol"):
-        return "holds for the long-horizon symbol only, not proven on the trial's horizon"
-    return f"{status}, not proven"
+def _law_why(c: Any) -> str:
+    """Why the learning-law condition ``c`` does not certify, in a few words."""
+    if c.status == "not analysed":
+        return "is not analysed"
+    if not c.holds:
+        return "FAILS"
+    if c.status.startswith("proven (long-horizon symbol"):
+        return ("holds for the long-horizon symbol of the frozen loop only, not proven on the "
+                "trial's horizon")
+    return f"holds but is {c.status}, not proven"
 
 
 def with_learning_law(report: StabilityReport, cond: Any) -> StabilityReport:
@@ -1340,13 +1349,15 @@ def with_learning_law(report: StabilityReport, cond: Any) -> StabilityReport:
     needed = [c for c in cond.conditions
               if report.scope_key != "nominal" or c.scope != "plant of the file"]
     failing = [c for c in needed if not (c.holds and c.status == "proven")]
-    reasons = [f"learning law {cond.law} ({c.scope}): {c.condition}: "
-               + ("not analysed" if c.status == "not analysed" else
-                  "FAILS" if not c.holds else _unproven_status(c.status))
-               + f": {c.reason}" for c in failing]
+    # one short line per failing condition (its reason, often long, is in its own line of the
+    # summary and in the law's conditions of certificate.json)
+    reasons = [f"learning law {cond.law} ({c.scope}): {c.condition}: " + _law_why(c)
+               for c in failing]
     if not needed:
         reasons.append(f"learning law {cond.law}: no condition analysed")
-    law = {**cond.as_dict(), "certified": not reasons,
+    why = "; ".join(f"the condition on the {c.scope} {_law_why(c)}" for c in failing) or (
+        "no condition analysed" if not needed else "")
+    law = {**cond.as_dict(), "certified": not reasons, "why": why,
            "pd_analysis": "the certificate's ilc and plant.ilc parts analyse the PD law of "
            "[ilc] kp, kd, Delta_s, which does not run; they do not decide"}
     # the PD law's reasons do not decide either: only the LMIs' and the running law's do

@@ -460,7 +460,8 @@ def law_conditions(
         cover = plant_cond.details.configurations
         first = ("the finite horizon of the trial on the plant: the plant condition is proven "
                  "for the long-horizon (bi-infinite) operator of the frozen loop, at every "
-                 f"configuration of its cover ({cover.describe()}), not for the N-sample "
+                 "configuration of its cover (in the plant condition's line), not for the "
+                 "N-sample "
                  "trial nor along the moving arm (rcopt.learning.plant_symbol)")
     else:
         first = ("a proven bound of the condition on the plant (the update's map with the "

@@ -468,9 +468,15 @@ def test_certificate_carries_the_running_law_and_never_certifies_it_on_the_pd_an
                    for r in rep.reasons) is not certified
         if not certified:  # the reason says why a condition that holds does not certify
             why = " ".join(r for r in rep.reasons if "(plant of the file)" in r)
-            assert "holds for the long-horizon symbol only" in why
+            assert "holds for the long-horizon symbol of the frozen loop only" in why
             assert "proven (long-horizon symbol), not proven" not in why
         assert "learning law that runs         norm-optimal" in rep.summary()
+        if not certified:  # the law's line says why in a few words, the condition's line too
+            head = next(x for x in rep.summary().splitlines() if "learning law that runs" in x)
+            assert "NOT CERTIFIED for" in head and "the condition on the plant of the file " \
+                "holds for the long-horizon symbol of the frozen loop only" in head
+            assert "holds (proven (long-horizon symbol): does not certify)" in rep.summary()
+            assert all(len(r) < 300 for r in rep.reasons)
     # the gradient law's step bound is estimated, not proven: not certified even on the model
     grad = with_ilc(painting, law="gradient")
     rep = _with_law(pd["nominal"], grad, dataclasses.replace(short_pd, spec=grad))
