@@ -479,9 +479,15 @@ def test_certificate_carries_the_running_law_and_never_certifies_it_on_the_pd_an
                    for r in rep.reasons) is not certified
         if not certified:  # the reason says why a condition that holds does not certify
             why = " ".join(r for r in rep.reasons if "(plant of the file)" in r)
-            assert "holds for the long-horizon symbol only" in why
+            assert "holds for the long-horizon symbol of the frozen loop only" in why
             assert "proven (long-horizon symbol), not proven" not in why
         assert "learning law that runs         norm-optimal" in rep.summary()
+        if not certified:  # the law's line says why in a few words, the condition's line too
+            head = next(x for x in rep.summary().splitlines() if "learning law that runs" in x)
+            assert "NOT CERTIFIED for" in head and "the condition on the plant of the file " \
+                "holds for the long-horizon symbol of the frozen loop only" in head
+            assert "holds (proven (long-horizon symbol): does not certify)" in rep.summary()
+            assert all(len(r) < 300 for r in rep.reasons)
     # the gradient law's step bound is estimated, not proven: not certified even on the model
     grad = with_ilc(painting, law="gradient")
     rep = _with_law(pd["nominal"], grad, dataclasses.replace(short_pd, spec=grad))
@@ -1027,3 +1033,23 @@ def test_auto_step_bound_is_for_the_set_when_there_is_one(painting, monkeypatch)
     assert str(err.value).startswith(f"{painting.source}: [ilc].max_step = 'auto': no step "
                                      "bound is proven for the plant of the file")
     assert "expected plants the condition covers, or a number for max_step" in str(err.value)
+
+
+def test_the_finite_trial_estimate_of_a_bounded_line_search_is_at_its_bound(painting, short):
+    """plant_condition(method="lanczos") (rcopt verify --finite-trial) of a line search along
+    G^T e with max_step: the estimate of ||I - beta G_p G^T|| at beta = max_step (convex in
+    beta, 1 at 0: its value there covers every smaller step), status "estimated"; along the
+    preconditioned direction, or without a bound, not analysed."""
+    from rcopt.law_comparison import plant_condition
+
+    for changes, status, words in (
+            (dict(max_step=5e4), "estimated", "at the line search's largest step beta = "
+             "max_step = 50000"),
+            (dict(max_step=1.0, preconditioner="model-inverse"), "not analysed",
+             "the preconditioned H^-1 G^T e"),
+            (dict(), "not analysed", "[ilc].max_step is not set")):
+        spec = with_ilc(painting, law="gradient", step_rule="line-search", **changes)
+        setup = dataclasses.replace(short, spec=spec)
+        cond = plant_condition(learning_law(setup, backend="vm"), setup, backend="vm",
+                               method="lanczos", lanczos_steps=10)
+        assert cond.status == status and words in cond.reason, cond.reason
