@@ -900,6 +900,8 @@ def test_max_step_keys_build_the_law_and_the_default_does_not_cut(tmp_path, pain
                              progress=False, backend="vm"))
     np.testing.assert_array_equal(runs[0].rms_rad, runs[1].rms_rad)
     assert runs[0].steps_clamped == () and runs[0].step_sizes.size == 3
+    # the trials are checked against the plant condition's cover only where it is proven
+    assert runs[0].cover_check is None and runs[1].cover_check is not None
     with pytest.raises(InputError, match="max_step = 1.0 with step_rule = 'conjugate'"):
         dataclasses.replace(law, step_rule="conjugate", max_step=1.0)
 
