@@ -465,8 +465,10 @@ def gradient_convergence(
         if plant is not None:
             return _result("gradient", "||e_(i+1)|| <= ||e_i|| on the plant", math.nan, 1.0,
                            "plant's linearisation", "not analysed",
-                           "the line-search step depends on each trial's error; the plant "
-                           "condition is analysed for the fixed-step ('norm') rule only")
+                           "the line-search step depends on each trial's error; this "
+                           "condition is analysed for the fixed-step ('norm') rule only (a line "
+                           "search with a step bound, [ilc].max_step, has the long-horizon "
+                           "symbol's: rcopt.law_comparison.plant_condition)")
         scope = ("model's linearisation around each trial" if adjoint_around == "each trial"
                  else "model's linearisation around the first trial")
         direction = ("H^-1 G^T e (H = G_1^T Q_e G_1 + R positive definite)" if preconditioned
