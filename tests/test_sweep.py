@@ -653,3 +653,75 @@ def test_report_numbers_and_ranges_to_four_digits():
 
     assert _g([0.7692307692307693, 1.3000000000000003]) == "[0.7692, 1.3]"
     assert _g(None) == "-" and _g(12) == "12" and _g(0.123456) == "0.1235"
+
+
+def test_resume_with_nothing_left_starts_no_cluster(study, tmp_path, monkeypatch, capsys):
+    """A rerun on a finished study (every sample and search point in the folder) writes the
+    outputs from what is stored and starts no cluster (before: a LocalCluster, tens of
+    seconds, for nothing)."""
+    import shutil
+
+    from rcopt.cli import main
+    from rcopt.sweep import _study
+
+    spec, res = study
+    out = tmp_path / "done"
+    shutil.copytree(res.out, out)
+
+    def no_cluster(settings):
+        raise AssertionError("a cluster was started for a study with nothing left to compute")
+
+    monkeypatch.setattr(_study, "_client", no_cluster)
+    code = main(["sweep", "--task", str(spec.source), "--samples", "6", "--iterations", "3",
+                 "--search-rounds", "1", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code in (0, 1), captured.err
+    assert "; 0 computed now; " in captured.out
+    assert (f"sweep: all 6 samples and the worst-case search's 4 points already in {out}; "
+            "nothing to compute, no cluster started") in captured.err.splitlines()
+    doc = json.loads((out / "sweep.json").read_text())
+    assert doc["worst_cases"][0]["final_rms_rad"] == max(
+        s.score for s in res.samples + res.search)
+    assert json.loads((out / "study.json").read_text())["status"] == "complete"
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]  # closed again when the block ends: nothing listens
+
+
+def test_scheduler_where_nothing_listens_fails_at_once(tmp_path, capsys):
+    """--scheduler at a closed port: one line naming the address, exit 2, in seconds (before:
+    Dask's 30 s connect timeout), and no study folder left behind."""
+    from rcopt.cli import main
+
+    address = f"tcp://127.0.0.1:{_closed_port()}"
+    t0 = time.perf_counter()
+    code = main(["sweep", "--task", str(_small(tmp_path)), "--samples", "2", "--scheduler",
+                 address, "--out", str(tmp_path / "o")])
+    elapsed = time.perf_counter() - t0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"rcopt sweep: error: --scheduler {address}: nothing listens at "
+                             f"127.0.0.1:{address.rsplit(':', 1)[1]} ("), err
+    assert "expected the address of a running Dask scheduler" in err[0]
+    assert elapsed < 10.0 and not (tmp_path / "o").exists()
+
+
+def test_scheduler_probe_accepts_a_listener_and_names_a_missing_port():
+    import socket
+
+    from rcopt.errors import InputError
+    from rcopt.sweep._study import _probe_scheduler
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        _probe_scheduler(f"tcp://127.0.0.1:{s.getsockname()[1]}")  # no error
+        _probe_scheduler(f"127.0.0.1:{s.getsockname()[1]}")
+    with pytest.raises(InputError, match=r"^--scheduler tcp://localhost: missing port number"):
+        _probe_scheduler("tcp://localhost")
+    _probe_scheduler("inproc://10.0.0.1/1/2")  # not TCP: left to Dask

@@ -36,7 +36,7 @@ import numpy as np
 
 from rcopt import _interrupt
 from rcopt._validation import check_choice, check_scalar
-from rcopt.errors import RcoptError
+from rcopt.errors import InputError, RcoptError
 from rcopt.problem import ProblemSpec
 from rcopt.sweep._evaluate import StudyTask, evaluate_batch, summarise_rms
 from rcopt.sweep._space import Dimension, dimensions, require_set, to_values, unit_samples
@@ -152,6 +152,59 @@ class _Progress:
             sys.stderr.flush()
 
 
+#: Seconds the probe of a ``--scheduler`` address waits for a TCP connection (Dask's own
+#: connect waits 30 s before it gives up on an address where nothing listens).
+SCHEDULER_PROBE_S = 3.0
+
+#: Dask protocols whose address is ``host:port`` over TCP (probed before the study starts).
+_TCP_PROTOCOLS = ("tcp", "tls", "ws", "wss")
+
+
+def _probe_scheduler(address: str, timeout_s: float = SCHEDULER_PROBE_S) -> None:
+    """Refuse at once a scheduler address where nothing listens (one short TCP connect).
+
+    Parameters
+    ----------
+    address : str
+        ``tcp://host:port`` (or ``host:port``; ``tls://``, ``ws://``, ``wss://`` too). Other
+        protocols (``inproc://``, ``ucx://``) are left to Dask.
+    timeout_s : float
+        Seconds to wait for the connection.
+
+    Raises
+    ------
+    InputError
+        The address has no port, its host does not resolve, or nothing accepts a connection
+        there within ``timeout_s``.
+    """
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    expected = ("expected the address of a running Dask scheduler, as `dask scheduler` prints "
+                "it (tcp://host:8786)")
+    try:
+        protocol, location = parse_address(address)
+        if protocol not in _TCP_PROTOCOLS:
+            return
+        host, port = parse_host_port(location)
+    except ValueError as err:
+        raise InputError(f"--scheduler {address}: {err}; {expected}.") from err
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except TimeoutError as err:
+        raise InputError(f"--scheduler {address}: no answer from {host}:{port} within "
+                         f"{timeout_s:g} s; {expected}.") from err
+    except socket.gaierror as err:
+        raise InputError(f"--scheduler {address}: host {host!r} does not resolve "
+                         f"({err.strerror}); {expected}.") from err
+    except OSError as err:
+        reason = err.strerror or type(err).__name__
+        raise InputError(f"--scheduler {address}: nothing listens at {host}:{port} "
+                         f"({reason}); {expected}.") from err
+
+
 def _client(settings: SweepSettings) -> tuple[Any, Any, int]:
     """(client, cluster or None, workers)."""
     from dask.distributed import Client, LocalCluster
@@ -249,16 +302,40 @@ def _to_result(row: dict[str, Any], names: Sequence[str], n_trials: int) -> Samp
 
 
 class _Runner:
-    """Submits batches, streams their rows into the folder, tracks timings."""
+    """Submits batches, streams their rows into the folder, tracks timings.
 
-    def __init__(self, client: Any, task: StudyTask, folder: StudyFolder, retries: int,
-                 n_workers: int) -> None:
-        self.client, self.task, self.folder, self.retries = client, task, folder, retries
-        self.n_workers = n_workers
+    The Dask client comes from ``connect`` (client, workers), called the first time a batch is
+    to run: a study whose samples and search points are all in the folder starts no cluster.
+    """
+
+    def __init__(self, connect: Callable[[], tuple[Any, int]], task: StudyTask,
+                 folder: StudyFolder, retries: int) -> None:
+        self.task, self.folder, self.retries = task, folder, retries
+        self._connect = connect
+        self._client: Any = None
+        self._n_workers = 0
         self.compute_s = 0.0
         self.tasks = 0
         self.workers_seen: set[str] = set()
         self.spans: dict[str, list[tuple[float, float]]] = {}
+
+    @property
+    def connected(self) -> bool:
+        """Whether the client was asked for (a cluster started or a scheduler reached)."""
+        return self._client is not None
+
+    @property
+    def client(self) -> Any:
+        """The Dask client (connected on first use)."""
+        if self._client is None:
+            self._client, self._n_workers = self._connect()
+        return self._client
+
+    @property
+    def n_workers(self) -> int:
+        """The cluster's workers (connected on first use)."""
+        _ = self.client
+        return self._n_workers
 
     def gaps_s(self) -> float:
         """Time each worker spent between its tasks (from its first start to its last stop,
@@ -273,6 +350,8 @@ class _Runner:
         self, kind: str, items: Sequence[tuple[Any, dict[str, float]]], batch: int,
         extra: Callable[[Any], dict[str, Any]], on_done: Callable[[int], None],
     ) -> list[dict[str, Any]]:
+        if not items:
+            return []
         from dask.distributed import as_completed
 
         batches = [items[k : k + batch] for k in range(0, len(items), batch)]
@@ -326,7 +405,7 @@ def run_sweep(spec: ProblemSpec, out: str | Path, settings: SweepSettings, *,
         A problem with ``[uncertainty]`` (docs/problem-format.md).
     out : str or pathlib.Path
         The study folder (docs/sweep.md). If it holds the same study, only the missing samples
-        (and search points) are computed.
+        (and search points) are computed; with nothing missing no cluster is started.
     settings : SweepSettings
     force : bool
         Discard an earlier study in ``out``.
@@ -341,7 +420,9 @@ def run_sweep(spec: ProblemSpec, out: str | Path, settings: SweepSettings, *,
     Raises
     ------
     InputError
-        Without ``[uncertainty]`` (before any work) or for a bad setting.
+        Without ``[uncertainty]`` (before any work), for a bad setting, or a
+        ``settings.scheduler`` where nothing accepts a connection (a probe of a few seconds,
+        before the folder is touched).
     OutputExistsError
         ``out`` holds something else, or another study (without ``force``).
 
@@ -363,6 +444,8 @@ def run_sweep(spec: ProblemSpec, out: str | Path, settings: SweepSettings, *,
     check_choice("backend", settings.backend, ("auto", "compiled", "vm"))
     check_scalar("worst_starts", settings.worst_starts, integer=True, nonnegative=True)
     check_scalar("search_rounds", settings.search_rounds, integer=True, nonnegative=True)
+    if settings.scheduler is not None and client is None:  # in seconds, before the folder
+        _probe_scheduler(settings.scheduler)
     key = study_key(spec, n_trials, settings.backend)
     identity = {
         "study": key, "task": spec.task.name, "seed": u_set.seed,
@@ -381,52 +464,75 @@ def run_sweep(spec: ProblemSpec, out: str | Path, settings: SweepSettings, *,
     search_rows: list[dict[str, Any]] = []
     cluster = own = None
     status = "interrupted"
-    try:  # from the "running" state on, an interrupt leaves "interrupted"
-        folder.write_state("running", samples=n, started=started, done=len(have) if n else 0)
-        t_start = time.perf_counter()
-        load_start = os.getloadavg()[0]
-        if client is None:
+
+    def connect() -> tuple[Any, int]:
+        """The client (started now unless given) and its workers; the engine's first keys."""
+        nonlocal cluster, own
+        t0 = time.perf_counter()
+        if client is not None:
+            c, n_workers = client, max(1, len(client.nthreads()))
+        else:
             if settings.progress:  # the cluster's start takes seconds to tens of seconds
                 where = settings.scheduler or "a local Dask cluster"
-                sys.stderr.write(f"sweep: {len(missing)} of {n} samples to run ({len(have)} "
-                                 f"already in {folder.path}); starting {where} ...\n")
+                todo = (f"{len(missing)} of {n} samples to run ({len(have)} "
+                        f"already in {folder.path})" if phase == "samples"
+                        else f"all {n} samples in {folder.path}; the worst-case search has "
+                        "points to run")
+                sys.stderr.write(f"sweep: {todo}; starting {where} ...\n")
                 sys.stderr.flush()
-            client, cluster, n_workers = _client(settings)
-            own = client
-        else:
-            n_workers = max(1, len(client.nthreads()))
-        engine["startup_s"] = time.perf_counter() - t_start
+            c, cluster, n_workers = _client(settings)
+            own = c
+        engine["startup_s"] = time.perf_counter() - t0
         engine["workers"] = n_workers
         engine["scheduler"] = settings.scheduler or "LocalCluster (processes)"
-        batch = settings.batch_size or max(1, min(8, math.ceil(len(missing) / (8 * n_workers))))
-        engine["batch_size"] = batch
-        runner = _Runner(client, task, folder, settings.retries, n_workers)
-        bar = _Progress(n, len(have), settings.progress)
-        items = [(k, {**fixed, **dict(zip(names, vals[k].tolist(), strict=True))}) for k in missing]
-        t_phase = time.perf_counter()
-        try:
-            new = runner.run("samples", items, batch, lambda sid: {},
-                             lambda d: bar.update(len(have) + d))
-        finally:
-            bar.close()
-        phase_s = time.perf_counter() - t_phase
-        for r in new:
-            have[r["id"]] = r
-        engine.update(
-            sampling_wall_s=phase_s, tasks=runner.tasks, task_compute_s=runner.compute_s,
-            workers_seen=len(runner.workers_seen),
-        )
-        if new:
+        return c, n_workers
+
+    phase = "samples"  # then "search" (what the cluster's start line says it is for)
+    try:  # from the "running" state on, an interrupt leaves "interrupted"
+        folder.write_state("running", samples=n, started=started, done=len(have) if n else 0)
+        load_start = os.getloadavg()[0]
+        runner = _Runner(connect, task, folder, settings.retries)
+        new: list[dict[str, Any]] = []
+        if missing:
+            batch = settings.batch_size or max(
+                1, min(8, math.ceil(len(missing) / (8 * runner.n_workers))))
+            engine["batch_size"] = batch
+            bar = _Progress(n, len(have), settings.progress)
+            items = [(k, {**fixed, **dict(zip(names, vals[k].tolist(), strict=True))})
+                     for k in missing]
+            t_phase = time.perf_counter()
+            try:
+                new = runner.run("samples", items, batch, lambda sid: {},
+                                 lambda d: bar.update(len(have) + d))
+            finally:
+                bar.close()
+            phase_s = time.perf_counter() - t_phase
+            engine.update(
+                sampling_wall_s=phase_s, tasks=runner.tasks, task_compute_s=runner.compute_s,
+                workers_seen=len(runner.workers_seen),
+            )
+            for r in new:
+                have[r["id"]] = r
             # what the workers did not spend computing: scheduling, transfer, idle at the end
-            engine["overhead_fraction"] = max(0.0, 1.0 - runner.compute_s / (n_workers * phase_s))
+            engine["overhead_fraction"] = max(
+                0.0, 1.0 - runner.compute_s / (runner.n_workers * phase_s))
             # of which the gaps between consecutive tasks on a worker, against the computing
             engine["scheduling_gap_fraction"] = runner.gaps_s() / max(runner.compute_s, 1e-12)
             engine["samples_per_s"] = len(new) / phase_s
+        phase = "search"
         samples = [_to_result(have[k], names, n_trials) for k in range(n)]
         t_search = time.perf_counter()
         search_rows = _search(samples, dims, fixed, unit, folder, runner, settings, u_set)
         engine["search_evaluations"] = len(search_rows)
         engine["search_wall_s"] = time.perf_counter() - t_search
+        if not runner.connected:
+            engine["scheduler"] = "none: every sample and search point was in the folder"
+            if settings.progress:
+                search_part = (f" and the worst-case search's {len(search_rows)} points"
+                               if search_rows else "")
+                sys.stderr.write(f"sweep: all {n} samples{search_part} already in "
+                                 f"{folder.path}; nothing to compute, no cluster started\n")
+                sys.stderr.flush()
         # the machine's 1-minute load average at the start and the end of this run (a shared
         # machine's rates carry its load)
         engine["load_1min"] = [load_start, os.getloadavg()[0]]
