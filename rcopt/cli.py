@@ -32,7 +32,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 from rcopt import _interrupt
 from rcopt._heartbeat import Heartbeat
@@ -114,11 +114,22 @@ def _check_study_out(out: str | Path) -> Path:
     return path
 
 
-def _check_count(flag: str, value: int | None, minimum: int = 1) -> None:
-    """A count flag (``--iterations``, ``--workers``): a whole number >= ``minimum``, checked at
-    once."""
-    if value is not None and value < minimum:
-        raise InputError(f"{flag} = {value}; expected a whole number >= {minimum}.")
+def _count(minimum: int = 1) -> Callable[[str], int]:
+    """The ``type`` of a count flag (``--iterations``, ``--samples``, ``--workers``): a whole
+    number >= ``minimum``, refused while the command line is parsed, in one line
+    (:meth:`_Parser.error`) that names the flag, the value and what was expected."""
+
+    def whole_number(text: str) -> int:
+        expected = f"expected a whole number >= {minimum}."
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"= {text!r}; {expected}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"= {value}; {expected}")
+        return value
+
+    return whole_number
 
 
 def _parse_methods(text: str | None) -> list[str] | None:
@@ -229,7 +240,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
 def _add_simulate(p: argparse.ArgumentParser) -> None:
     _add_task(p)
     p.add_argument(
-        "--iterations", type=int, metavar="N", help="number of trials (default: [ilc].iterations)"
+        "--iterations", type=_count(), metavar="N",
+        help="number of trials (default: [ilc].iterations)"
     )
     p.add_argument(
         "--out",
@@ -241,7 +253,6 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    _check_count("--iterations", args.iterations)
     spec = _load(args)
     if args.out is not None:
         _check_out(args.out, force=args.force)
@@ -393,7 +404,8 @@ def _add_design(p: argparse.ArgumentParser) -> None:
         help="control-point placement (default: [trajectory].placement)",
     )
     p.add_argument(
-        "--iterations", type=int, metavar="N", help="trials per method (default: [ilc].iterations)"
+        "--iterations", type=_count(), metavar="N",
+        help="trials per method (default: [ilc].iterations)"
     )
     p.add_argument("--no-codegen", action="store_true", help="skip the C code generation")
     p.add_argument(
@@ -430,7 +442,6 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 
 def _design_with(args: argparse.Namespace, worker: Worker) -> int:
-    _check_count("--iterations", args.iterations)
     methods = _parse_methods(args.methods)
     spec = _load(args)
     _require_scope(spec, args.scope)
@@ -510,7 +521,7 @@ def _add_codegen(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="the package folder to write")
     p.add_argument(
         "--iterations",
-        type=int,
+        type=_count(),
         metavar="N",
         help="compile in the u_l of trial N of the ILC run (default: [ilc].iterations)",
     )
@@ -518,7 +529,6 @@ def _add_codegen(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
-    _check_count("--iterations", args.iterations)
     spec = _load(args)
     _check_out(args.out, force=args.force)
     _preflight(spec, "codegen")
@@ -537,20 +547,20 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 def _add_sweep(p: argparse.ArgumentParser) -> None:
     _add_task(p)
-    p.add_argument("--samples", type=int, required=True, metavar="N",
+    p.add_argument("--samples", type=_count(), required=True, metavar="N",
                    help="quasi-random samples of the file's [uncertainty] set")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a running Dask scheduler (tcp://host:8786); default: a local cluster")
-    p.add_argument("--workers", type=int, metavar="K",
+    p.add_argument("--workers", type=_count(), metavar="K",
                    help="local worker processes (default: one per core)")
-    p.add_argument("--iterations", type=int, metavar="N",
+    p.add_argument("--iterations", type=_count(), metavar="N",
                    help="trials per sample (default: [ilc].iterations)")
     p.add_argument("--out", metavar="DIR",
                    help="the study folder (default: sweep-<task>); a rerun resumes it")
-    p.add_argument("--search-starts", type=int, metavar="K", default=1,
+    p.add_argument("--search-starts", type=_count(0), metavar="K", default=1,
                    help="worst samples the worst-case search starts from (default 1; 0: no "
                         "search)")
-    p.add_argument("--search-rounds", type=int, metavar="R", default=3,
+    p.add_argument("--search-rounds", type=_count(0), metavar="R", default=3,
                    help="pattern-search rounds from each start, 2 d evaluations each "
                         "(default 3; 0: no search)")
     p.add_argument("--force", action="store_true", help="discard an earlier study in --out")
@@ -559,11 +569,6 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from rcopt.sweep import SweepSettings, require_set, run_sweep, write_sweep_outputs
 
-    _check_count("--samples", args.samples)
-    for flag in ("--search-starts", "--search-rounds"):
-        _check_count(flag, getattr(args, flag[2:].replace("-", "_")), minimum=0)
-    _check_count("--iterations", args.iterations)
-    _check_count("--workers", args.workers)
     spec = _load(args)
     require_set(spec)
     out = args.out or f"sweep-{spec.task.name}"
@@ -634,9 +639,43 @@ _EPILOG = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with its errors in one line, as rcopt's own: ``rcopt sweep: error:
+    --samples = 'x'; expected a whole number >= 1.`` (argparse prints its usage first, three
+    lines and more, and then the error), exit code 2; an unknown flag is reported by the
+    subcommand it was given to."""
+
+    #: The subcommands' parsers, by name (set on the top-level parser by build_parser).
+    commands: dict[str, argparse.ArgumentParser]
+
+    def parse_args(self, args=None, namespace=None):  # noqa: ANN001, ANN201 - argparse's
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            commands = getattr(self, "commands", {})
+            parser = commands.get(getattr(ns, "command", None) or "", self)
+            parser.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns
+
+    def error(self, message: str) -> NoReturn:
+        flag, sep, rest = message.partition(": ")
+        if sep and flag.startswith("argument "):  # "argument --samples: = 'x'; expected ..."
+            flag = flag.removeprefix("argument ")
+            value, paren, choices = rest.removeprefix("invalid choice: ").partition(
+                " (choose from ")
+            if rest.startswith("invalid choice: ") and paren:
+                choices = choices.removesuffix(")")
+                message = (f"{value} is not a command; expected one of {choices}." if
+                           flag == "COMMAND" else f"{flag} = {value}; expected one of {choices}.")
+            else:
+                message = f"{flag} {rest}" if rest.startswith("= ") else f"{flag}: {rest}"
+        else:  # the required flags, a flag it does not know: --help lists them
+            message += f"; see `{self.prog} --help`."
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``rcopt`` with every subcommand."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rcopt",
         description=(
             "Design, verify and deploy repetitive (iterative learning) control of robot "
@@ -644,10 +683,11 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog=_EPILOG,
     )
+    parser.commands = {}
     parser.add_argument("--version", action="version", version=f"rcopt {__version__}")
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     # --debug after the subcommand too; SUPPRESS keeps it from resetting the one given before.
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument(
         "--debug",
         action="store_true",
@@ -665,6 +705,7 @@ def build_parser() -> argparse.ArgumentParser:
         )
         add_args(p)
         p.set_defaults(handler=handler)
+        parser.commands[name] = p
     return parser
 
 
@@ -707,7 +748,10 @@ def _silence_stdout() -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``rcopt`` with ``argv`` (default: ``sys.argv[1:]``) and return the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help, --version (0) or a bad flag (2, its one line printed)
+        return stop.code if isinstance(stop.code, int) else 2
     if getattr(args, "handler", None) is None:
         parser.print_help()
         return 2

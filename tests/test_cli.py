@@ -636,6 +636,36 @@ SWEEP_WORK = (*HEAVY, "rcopt.sweep.run_sweep")
      "rcopt sweep: error: --samples = 0; expected a whole number >= 1."),
     (["sweep", "--task", "painting_sweep", "--samples", "2", "--search-starts", "-1", "--out",
       "OUT"], "rcopt sweep: error: --search-starts = -1; expected a whole number >= 0."),
+    # not whole numbers: one line naming the flag (argparse printed its usage, then
+    # "argument --iterations: invalid int value: '2.5'")
+    (["simulate", "--task", "painting", "--iterations", "2.5"],
+     "rcopt simulate: error: --iterations = '2.5'; expected a whole number >= 1."),
+    (["design", "--task", "painting", "--iterations", "ten", "--out", "OUT"],
+     "rcopt design: error: --iterations = 'ten'; expected a whole number >= 1."),
+    (["codegen", "--task", "painting", "--out", "OUT", "--iterations", "1e3"],
+     "rcopt codegen: error: --iterations = '1e3'; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "x", "--out", "OUT"],
+     "rcopt sweep: error: --samples = 'x'; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--workers", "2.0", "--out", "OUT"],
+     "rcopt sweep: error: --workers = '2.0'; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--iterations", "", "--out", "OUT"],
+     "rcopt sweep: error: --iterations = ''; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--search-starts", "one", "--out",
+      "OUT"], "rcopt sweep: error: --search-starts = 'one'; expected a whole number >= 0."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--search-rounds", "0.5", "--out",
+      "OUT"], "rcopt sweep: error: --search-rounds = '0.5'; expected a whole number >= 0."),
+    # argparse's other refusals, one line too
+    (["design", "--task", "painting", "--placement", "even", "--out", "OUT"],
+     "rcopt design: error: --placement = 'even'; expected one of 'uniform', 'nonuniform', "
+     "'optimized'."),
+    (["verify", "--task", "painting", "--samples", "3"],
+     "rcopt verify: error: unrecognized arguments: --samples 3; see `rcopt verify --help`."),
+    (["sweep", "--task", "painting_sweep", "--out", "OUT"],
+     "rcopt sweep: error: the following arguments are required: --samples; see `rcopt sweep "
+     "--help`."),
+    (["desing", "--task", "painting"],
+     "rcopt: error: 'desing' is not a command; expected one of 'tasks', 'check', 'simulate', "
+     "'verify', 'design', 'codegen', 'sweep'."),
     (["design", "--task", "painting", "--methods", "cubic,quintc", "--out", "OUT"],
      "rcopt design: error: --methods = 'cubic,quintc': 'quintc' is not a spline method; expected "
      "a comma-separated list of distinct spline methods from cubic, improved, quintic, "
