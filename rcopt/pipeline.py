@@ -86,7 +86,8 @@ class StageEvent:
     """One step of progress through :func:`design`, passed to the ``progress`` callback."""
 
     stage: str
-    """One of :data:`STAGES`."""
+    """One of :data:`STAGES`, or ``"laws"``: the learning laws compared (``design(laws=...)``;
+    its time counts in the simulation stage's)."""
     method: str | None
     """The spline method the stage works on, or None for a stage of the whole design."""
     state: str
@@ -1065,12 +1066,12 @@ def design(
 
     comparison = None
     if laws and best is not None:
-        emit("simulation", best.method, "start", message="laws " + ", ".join(laws))
+        emit("laws", best.method, "start", message=", ".join(laws))
         t0 = time.perf_counter()
         comparison = compare_laws(spec, laws, setup=setups[best.method], iterations=n_trials,
                                   method=best.method, reuse={spec.ilc.law: best.simulation})
         timings["simulation"] += time.perf_counter() - t0
-        emit("simulation", best.method, "done", time.perf_counter() - t0, "laws: " + "; ".join(
+        emit("laws", best.method, "done", time.perf_counter() - t0, "; ".join(
             f"{k} {r.simulation.rms_rad[-1]:.3g} rad" for k, r in comparison.runs.items()))
 
     certified: tuple[StabilityReport | BoxCertificate | None, str] | None = None

@@ -852,3 +852,19 @@ def test_verify_box_task_certifies_a_urdf_arm_over_the_task_joint_box(monkeypatc
     assert cli.main(["verify", "--task", "painting", "--box", "task"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("rcopt verify: error: --box task with ") and "planar arm" in err
+
+
+def test_the_law_comparison_has_its_own_stage_line(tmp_path):
+    """rcopt design --laws: the comparison's lines are '[laws <method>] ...', not a second
+    '[simulation <method>] ...' that reads as the method's simulation run again."""
+    from rcopt.pipeline import design
+    from rcopt.problem import load_problem
+
+    lines: list[str] = []
+    design(load_problem(painting_variant(tmp_path, SMALL)), methods=["cubic"], iterations=2,
+           codegen=False, laws=("pd",), progress=lambda event: lines.append(event.line()))
+    assert lines.count("[simulation cubic] ...") == 1, lines
+    start = lines.index("[laws cubic] ...")
+    done = [x for x in lines[start:] if x.startswith("[laws cubic] done in ")]
+    assert len(done) == 1 and done[0].split(": ", 1)[1].startswith("pd "), lines
+    assert done[0].endswith(" rad"), done
