@@ -300,6 +300,9 @@ def _add_verify(p: argparse.ArgumentParser) -> None:
         "the task's (the path's inverse kinematics +- 0.1 rad, as rcopt design; whether the "
         "trials stay in it is checked by design, not by verify)",
     )
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress lines on stderr (the start line of --scope set and the "
+                        "'still certifying' line of long work); stdout is the same")
 
 
 def _add_scope(p: argparse.ArgumentParser) -> None:
@@ -353,10 +356,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from rcopt.certificate import certify_problem, certify_urdf, write_verification
 
     what = _VERIFY_SCOPES[args.scope]
-    if args.scope == "set":  # minutes: say so before the work (the heartbeat follows)
+    if args.scope == "set" and not args.quiet:  # minutes: say so first (the heartbeat follows)
         print(f"rcopt verify: certifying {what} of {spec.source} (the set's LMIs take minutes "
               "on 2 cores) ...", file=sys.stderr, flush=True)
-    with Heartbeat("rcopt verify: ... still certifying", f" ({what})", VERIFY_HEARTBEAT_S):
+    with Heartbeat("rcopt verify: ... still certifying", f" ({what})",
+                   None if args.quiet else VERIFY_HEARTBEAT_S):
         if spec.robot.is_urdf:  # over the URDF's or the task's joint box (docs/stability.md §7)
             box = None
             if args.box == "task":
@@ -564,6 +568,9 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
                    help="pattern-search rounds from each start, 2 d evaluations each "
                         "(default 3; 0: no search)")
     p.add_argument("--force", action="store_true", help="discard an earlier study in --out")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress lines on stderr (the cluster's start, samples and search "
+                        "evaluations done, rate, time left); stdout is the same")
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -576,7 +583,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     _preflight(spec, "simulate")  # every sample is a simulation of the file's loop
     settings = SweepSettings(samples=args.samples, iterations=args.iterations,
                              workers=args.workers, scheduler=args.scheduler,
-                             worst_starts=args.search_starts, search_rounds=args.search_rounds)
+                             worst_starts=args.search_starts, search_rounds=args.search_rounds,
+                             progress=not args.quiet)
     result = run_sweep(spec, out, settings, force=args.force)
     _interrupt.raise_if_interrupted()
     doc = write_sweep_outputs(result)

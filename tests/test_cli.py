@@ -868,3 +868,54 @@ def test_the_law_comparison_has_its_own_stage_line(tmp_path):
     done = [x for x in lines[start:] if x.startswith("[laws cubic] done in ")]
     assert len(done) == 1 and done[0].split(": ", 1)[1].startswith("pd "), lines
     assert done[0].endswith(" rad"), done
+
+
+def test_quiet_silences_the_progress_lines_of_verify_and_sweep(tmp_path, monkeypatch, capsys):
+    """--quiet, as rcopt design's: verify's start line and 'still certifying' lines, and the
+    sweep's progress (rcopt.sweep.SweepSettings.progress), are off; errors still show."""
+    import time
+
+    import rcopt.certificate
+    import rcopt.sweep
+    from rcopt.errors import InputError
+
+    def slow(spec, **kwargs):
+        time.sleep(0.8)
+        raise InputError("stand-in certificate: stop here")
+
+    monkeypatch.setattr(rcopt.certificate, "certify_problem", slow)
+    monkeypatch.setattr(cli, "VERIFY_HEARTBEAT_S", 0.0)
+    assert cli.main(["verify", "--task", "painting_sweep", "--scope", "set", "--quiet"]) == 2
+    assert capsys.readouterr().err == "rcopt verify: error: stand-in certificate: stop here\n"
+    seen = []
+
+    def fake_run(spec, out, settings, *, force=False):
+        seen.append(settings.progress)
+        raise InputError("stand-in study: stop here")
+
+    monkeypatch.setattr(rcopt.sweep, "run_sweep", fake_run)
+    for quiet in ([], ["--quiet"]):
+        assert cli.main(["sweep", "--task", "painting_sweep", "--samples", "2", "--out",
+                         str(tmp_path / "s"), *quiet]) == 2
+    assert seen == [True, False]
+
+
+def test_readme_and_tutorial_describe_the_progress_lines():
+    """The 'still running' lines as the code prints them, at its intervals, are in README.md
+    and docs/tutorial.md (where a user meets them), with --quiet that drops them."""
+    import re
+
+    from rcopt import trajectory
+
+    ipopt = trajectory._Heartbeat("quintic", "optimized placement", None)
+    lines = {
+        "design": f"[simulation quintic] ... still running after {cli.DESIGN_HEARTBEAT_S:.0f} s",
+        "ipopt": f"{ipopt.prefix} after {trajectory.HEARTBEAT_S:.0f} s{ipopt.suffix}",
+        "verify": (f"rcopt verify: ... still certifying after {cli.VERIFY_HEARTBEAT_S:.0f} s "
+                   f"({cli._VERIFY_SCOPES['plant']})"),
+    }
+    for doc in ("README.md", "docs/tutorial.md"):
+        text = " ".join((ROOT / doc).read_text().split())  # as wrapped
+        for name, line in lines.items():
+            assert line in text, (doc, name, line)
+        assert re.search(r"`--quiet` drops (them|these lines)", text), doc
