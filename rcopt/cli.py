@@ -425,7 +425,9 @@ def _add_design(p: argparse.ArgumentParser) -> None:
     )
     _add_force(p)
     p.add_argument(
-        "--quiet", action="store_true", help="no stage lines on stderr; print only the summary"
+        "--quiet", action="store_true",
+        help="no stage or progress lines on stderr (a stage's or IPOPT's 'still running' "
+        "line); print only the summary"
     )
     _add_scope(p)
 
@@ -576,9 +578,15 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from rcopt.sweep import SweepSettings, require_set, run_sweep, write_sweep_outputs
 
+    if args.workers is not None and args.scheduler is not None:
+        raise InputError(
+            f"--workers {args.workers} with --scheduler {args.scheduler}: the scheduler's own "
+            "workers run the study; expected --workers only for the local cluster (without "
+            "--scheduler)."
+        )
     spec = _load(args)
     require_set(spec)
-    out = args.out or f"sweep-{spec.task.name}"
+    out = f"sweep-{spec.task.name}" if args.out is None else args.out  # --out '' is refused
     _check_study_out(out)
     _preflight(spec, "simulate")  # every sample is a simulation of the file's loop
     settings = SweepSettings(samples=args.samples, iterations=args.iterations,

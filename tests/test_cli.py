@@ -678,6 +678,15 @@ SWEEP_WORK = (*HEAVY, "rcopt.sweep.run_sweep")
      "comma-separated list of distinct spline methods from cubic, improved, quintic, rational."),
     (["verify", "--task", "painting", "--out", ""],
      "rcopt verify: error: --out '': an empty path; expected a folder path."),
+    # the sweep ran into its default folder (sweep-<task>) with --out ''
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--out", ""],
+     "rcopt sweep: error: --out '': an empty path; expected a folder path."),
+    # --workers was ignored with --scheduler
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--workers", "3", "--scheduler",
+      "tcp://127.0.0.1:8786", "--out", "OUT"],
+     "rcopt sweep: error: --workers 3 with --scheduler tcp://127.0.0.1:8786: the scheduler's "
+     "own workers run the study; expected --workers only for the local cluster (without "
+     "--scheduler)."),
 ])
 def test_bad_flags_are_refused_before_any_work_naming_the_flag(argv, message, tmp_path,
                                                                monkeypatch, capsys):
