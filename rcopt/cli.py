@@ -60,6 +60,9 @@ def resolve_task(task: str) -> Path:
     """
     from rcopt.problem import resolve_task as _resolve
 
+    if not task.strip():  # it read as the current folder ('.: cannot be read')
+        raise ProblemFileError(f"--task {task!r}: an empty name; expected a shipped task's name "
+                               "(see `rcopt tasks`) or the path to a TOML problem file.")
     try:
         return _resolve(task)
     except ProblemFileError as err:

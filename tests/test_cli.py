@@ -678,6 +678,9 @@ SWEEP_WORK = (*HEAVY, "rcopt.sweep.run_sweep")
      "comma-separated list of distinct spline methods from cubic, improved, quintic, rational."),
     (["verify", "--task", "painting", "--out", ""],
      "rcopt verify: error: --out '': an empty path; expected a folder path."),
+    (["check", "--task", " "],
+     "rcopt check: error: --task ' ': an empty name; expected a shipped task's name (see "
+     "`rcopt tasks`) or the path to a TOML problem file."),
     # the sweep ran into its default folder (sweep-<task>) with --out ''
     (["sweep", "--task", "painting_sweep", "--samples", "2", "--out", ""],
      "rcopt sweep: error: --out '': an empty path; expected a folder path."),

@@ -190,18 +190,19 @@ def _probe_scheduler(address: str, timeout_s: float = SCHEDULER_PROBE_S) -> None
         host, port = parse_host_port(location)
     except ValueError as err:
         raise InputError(f"--scheduler {address}: {err}; {expected}.") from err
+    where = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"  # an IPv6 host in []
     try:
         with socket.create_connection((host, int(port)), timeout=timeout_s):
             pass
     except TimeoutError as err:
-        raise InputError(f"--scheduler {address}: no answer from {host}:{port} within "
+        raise InputError(f"--scheduler {address}: no answer from {where} within "
                          f"{timeout_s:g} s; {expected}.") from err
     except socket.gaierror as err:
         raise InputError(f"--scheduler {address}: host {host!r} does not resolve "
                          f"({err.strerror}); {expected}.") from err
     except OSError as err:
         reason = err.strerror or type(err).__name__
-        raise InputError(f"--scheduler {address}: nothing listens at {host}:{port} "
+        raise InputError(f"--scheduler {address}: nothing listens at {where} "
                          f"({reason}); {expected}.") from err
 
 
