@@ -545,6 +545,9 @@ def test_local_cluster_starts_with_ctrl_c_held_and_a_worker_preload(monkeypatch,
         assert not _sigint_blocked() and signal.getsignal(signal.SIGINT) is handler
         assert seen["kw"]["n_workers"] == 3
         assert seen["kw"]["preload"] == ["rcopt.sweep._worker_setup"]
+        # the scheduler's HTTP server on a free port, not 8787 (a second cluster warned)
+        assert seen["kw"]["scheduler_kwargs"] == {"dashboard": False,
+                                                  "dashboard_address": "127.0.0.1:0"}
         dask_setup(None)  # what a (restarted) worker runs at its start
         assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
     finally:

@@ -232,6 +232,10 @@ def _client(settings: SweepSettings) -> tuple[Any, Any, int]:
         with _sigint_held():
             started.append(LocalCluster(
                 n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                # no dashboard, and the scheduler's HTTP server (always started) on a free
+                # port: on its default, 8787, a second cluster on the machine (another study)
+                # printed a four-line "Port 8787 is already in use" UserWarning
+                scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
                 silence_logs=40,  # logging.ERROR: a killed worker is reported by the study
                 preload=["rcopt.sweep._worker_setup"],
             ))
