@@ -662,6 +662,7 @@ def test_resume_with_nothing_left_starts_no_cluster(study, tmp_path, monkeypatch
     """A rerun on a finished study (every sample and search point in the folder) writes the
     outputs from what is stored and starts no cluster (before: a LocalCluster, tens of
     seconds, for nothing)."""
+    import dataclasses
     import shutil
 
     from rcopt.cli import main
@@ -670,6 +671,9 @@ def test_resume_with_nothing_left_starts_no_cluster(study, tmp_path, monkeypatch
     spec, res = study
     out = tmp_path / "done"
     shutil.copytree(res.out, out)
+    write_sweep_outputs(dataclasses.replace(res, out=out))  # the first run's outputs
+    written = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()
+               and p.name != "study.json"}
 
     def no_cluster(settings):
         raise AssertionError("a cluster was started for a study with nothing left to compute")
@@ -686,6 +690,10 @@ def test_resume_with_nothing_left_starts_no_cluster(study, tmp_path, monkeypatch
     assert doc["worst_cases"][0]["final_rms_rad"] == max(
         s.score for s in res.samples + res.search)
     assert json.loads((out / "study.json").read_text())["status"] == "complete"
+    # nothing new: sweep.json, the report and its figures are left as the first run wrote them
+    # (the figures are not drawn again; the engine stays that of the run that computed)
+    assert {p: p.stat().st_mtime_ns for p in written} == written
+    assert doc["engine"]["samples_per_s"] == res.engine["samples_per_s"]
 
 
 def _closed_port() -> int:

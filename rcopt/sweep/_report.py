@@ -358,9 +358,30 @@ def _html(doc: dict[str, Any], pngs: dict[str, bytes]) -> str:
     return "\n".join(parts)
 
 
+def _unchanged_outputs(out: Path, doc: dict[str, Any]) -> dict[str, Any] | None:
+    """The folder's ``sweep.json`` if it and the report's files are there and say what ``doc``
+    says (its ``engine`` aside: the run that computed), else None."""
+    names = ["sweep.json", "report.md", "report.html", *(f"figures/{n}" for n, _ in FIGURES)]
+    if not all((out / n).is_file() for n in names):
+        return None
+    try:
+        stored = json.loads((out / "sweep.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(stored, dict):
+        return None
+    same = ({k: v for k, v in stored.items() if k != "engine"}
+            == json.loads(json.dumps({k: v for k, v in doc.items() if k != "engine"})))
+    return stored if same else None
+
+
 def write_sweep_outputs(result: SweepResult, *, certificate: bool = True) -> dict[str, Any]:
     """Write ``sweep.json``, ``figures/*.png``, ``report.md`` and ``report.html`` into the study
     folder (each replaced atomically) and return the content of ``sweep.json``.
+
+    A rerun that computed nothing (``result.computed`` and ``result.search_computed`` 0) whose
+    folder holds these files with the same content (``engine`` aside) leaves them as they are:
+    the figures are not drawn again, and ``engine`` stays that of the run that computed.
 
     Parameters
     ----------
@@ -372,6 +393,10 @@ def write_sweep_outputs(result: SweepResult, *, certificate: bool = True) -> dic
     cert = _certificate(result) if certificate else None
     doc = sweep_dict(result, certificate=cert)
     out = Path(result.out)
+    stored = _unchanged_outputs(out, doc) if result.computed == result.search_computed == 0 \
+        else None
+    if stored is not None:  # a rerun that computed nothing: the files of the last run stand
+        return stored
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
     worst = doc["worst_cases"][0] if doc["worst_cases"] else None

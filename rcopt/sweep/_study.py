@@ -110,6 +110,8 @@ class SweepResult:
     """Workers, batch size, tasks, timings and the measured scheduling overhead."""
     computed: int
     """Samples computed by this run (the rest were in the folder already)."""
+    search_computed: int = 0
+    """Search points computed by this run (the rest were in the folder already)."""
 
 
 def study_key(spec: ProblemSpec, iterations: int, backend: str) -> str:
@@ -321,6 +323,7 @@ class _Runner:
         self._n_workers = 0
         self.compute_s = 0.0
         self.tasks = 0
+        self.rows_run: dict[str, int] = {"samples": 0, "search": 0}  # computed, by kind
         self.workers_seen: set[str] = set()
         self.spans: dict[str, list[tuple[float, float]]] = {}
 
@@ -383,6 +386,7 @@ class _Runner:
                     part.append(row)
                 self.folder.append(kind, part)
                 rows.extend(part)
+                self.rows_run[kind] += len(part)
                 self.compute_s += out["compute_s"]
                 self.tasks += 1
                 self.workers_seen.add(out["worker"])
@@ -564,6 +568,7 @@ def run_sweep(spec: ProblemSpec, out: str | Path, settings: SweepSettings, *,
     return SweepResult(
         spec=spec, dims=dims, fixed=fixed, samples=tuple(samples), search=tuple(search),
         n_trials=n_trials, out=folder.path, engine=engine, computed=len(missing),
+        search_computed=runner.rows_run["search"],
     )
 
 
