@@ -736,3 +736,33 @@ def test_scheduler_probe_accepts_a_listener_and_names_a_missing_port():
     with pytest.raises(InputError, match=r"^--scheduler tcp://localhost: missing port number"):
         _probe_scheduler("tcp://localhost")
     _probe_scheduler("inproc://10.0.0.1/1/2")  # not TCP: left to Dask
+
+
+def test_resume_with_only_search_points_left_starts_the_cluster_for_them(study, client, tmp_path,
+                                                                        capsys, monkeypatch):
+    """Every sample in the folder, the search's points not: the cluster starts (once) when the
+    search needs it, and its start line says what for."""
+    import shutil
+
+    from dask.distributed import Client
+
+    from rcopt.sweep import _study
+
+    spec, res = study
+    out = tmp_path / "search-left"
+    shutil.copytree(res.out, out)
+    shutil.rmtree(out / "search")
+    starts = []
+
+    def connect(settings):  # a client of the module's cluster (the study closes it)
+        starts.append(settings)
+        return Client(client.scheduler.address), None, 2
+
+    monkeypatch.setattr(_study, "_client", connect)
+    again = run_sweep(spec, out, SweepSettings(samples=6, iterations=3, worst_starts=1,
+                                               search_rounds=1, progress=True))
+    err = capsys.readouterr().err.splitlines()
+    assert len(starts) == 1 and again.computed == 0 and again.search_computed == 4
+    assert err[0] == (f"sweep: all 6 samples in {out}; the worst-case search has points to "
+                      "run; starting a local Dask cluster ..."), err
+    assert [s.rms_rad for s in again.search] == [s.rms_rad for s in res.search]
