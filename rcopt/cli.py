@@ -252,7 +252,9 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
         help="write metrics.json and last_trial.csv into this new (or empty) folder",
     )
     _add_force(p)
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--no-progress", action="store_true",
+                   help="hide the progress bar (on a terminal) or the 'still running' line "
+                        "(elsewhere)")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -262,7 +264,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     _preflight(spec, "simulate")
     from rcopt.simulation import simulate, write_simulation
 
-    result = simulate(spec, iterations=args.iterations, progress=not args.no_progress)
+    # the bar shows on a terminal only: elsewhere (a log, CI) a line every DESIGN_HEARTBEAT_S
+    quiet = args.no_progress or (hasattr(sys.stderr, "isatty") and sys.stderr.isatty())
+    with Heartbeat("rcopt simulate: ... still running", f" (trials of {spec.source.name})",
+                   None if quiet else DESIGN_HEARTBEAT_S):
+        result = simulate(spec, iterations=args.iterations, progress=not args.no_progress)
     _interrupt.raise_if_interrupted()
     print(result.summary())
     if args.out is not None:
@@ -319,7 +325,8 @@ def _add_scope(p: argparse.ArgumentParser) -> None:
 
 
 #: Seconds between two "still running" lines of a long rcopt design stage on stderr (a URDF
-#: arm's simulation or codegen takes tens of seconds; painting's stages a few: no line).
+#: arm's simulation or codegen takes tens of seconds; painting's stages a few: no line), and of
+#: rcopt codegen's and (off a terminal, without its bar) rcopt simulate's long work.
 DESIGN_HEARTBEAT_S = 15.0
 #: Seconds between two of rcopt verify's "still certifying" lines on stderr (a set-scope or a
 #: URDF arm's certificate takes minutes; a planar file's a few seconds: no line).
@@ -535,6 +542,8 @@ def _add_codegen(p: argparse.ArgumentParser) -> None:
         help="compile in the u_l of trial N of the ILC run (default: [ilc].iterations)",
     )
     _add_force(p)
+    p.add_argument("--quiet", action="store_true",
+                   help="no 'still running' line on stderr during long work; stdout is the same")
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -544,10 +553,14 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     from rcopt.codegen import check_example, require_compiler, write_package
 
     require_compiler()
-    result = write_package(spec, args.out, iterations=args.iterations, force=args.force)
+    every = None if args.quiet else DESIGN_HEARTBEAT_S
+    with Heartbeat("rcopt codegen: ... still running", " (the learning trials, the C package "
+                   "and its compilation)", every):
+        result = write_package(spec, args.out, iterations=args.iterations, force=args.force)
     _interrupt.raise_if_interrupted()
     print(result.summary())
-    rel_sampled, rel_continuous = check_example(result)
+    with Heartbeat("rcopt codegen: ... still running", " (the C example against Python)", every):
+        rel_sampled, rel_continuous = check_example(result)
     _interrupt.raise_if_interrupted()
     print(f"C example: sampled-data trial agrees with the Python loop to {rel_sampled:.2g}, "
           f"--continuous with rcopt simulate to {rel_continuous:.2g} relative")

@@ -931,3 +931,37 @@ def test_readme_and_tutorial_describe_the_progress_lines():
         for name, line in lines.items():
             assert line in text, (doc, name, line)
         assert re.search(r"`--quiet` drops (them|these lines)", text), doc
+
+
+def test_long_simulate_and_codegen_say_they_are_still_running(tmp_path, monkeypatch, capsys):
+    """rcopt codegen (a URDF arm's package takes tens of seconds) and rcopt simulate off a
+    terminal (its bar shows on one only) print a 'still running' line every
+    DESIGN_HEARTBEAT_S seconds; --quiet / --no-progress drop it (both were silent)."""
+    import time
+
+    import rcopt.codegen
+    import rcopt.simulation
+    from rcopt.errors import InputError
+
+    def slow(*args, **kwargs):
+        time.sleep(1.2)
+        raise InputError("stand-in: stop here")
+
+    monkeypatch.setattr(rcopt.simulation, "simulate", slow)
+    monkeypatch.setattr(rcopt.codegen, "write_package", slow)
+    monkeypatch.setattr(rcopt.codegen, "require_compiler", lambda: None)
+    monkeypatch.setattr(cli, "DESIGN_HEARTBEAT_S", 0.0)
+    runs = {
+        "simulate": (["simulate", "--task", "painting"], "--no-progress",
+                     " (trials of painting.toml)"),
+        "codegen": (["codegen", "--task", "painting", "--out", str(tmp_path / "c")], "--quiet",
+                    " (the learning trials, the C package and its compilation)"),
+    }
+    for name, (argv, quiet, suffix) in runs.items():
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.splitlines()
+        beats = [x for x in err if x.startswith(f"rcopt {name}: ... still running after ")]
+        assert beats and all(x.endswith(" s" + suffix) for x in beats), err
+        assert err[-1] == f"rcopt {name}: error: stand-in: stop here"
+        assert cli.main([*argv, quiet]) == 2
+        assert capsys.readouterr().err == f"rcopt {name}: error: stand-in: stop here\n"
