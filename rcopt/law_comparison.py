@@ -44,14 +44,19 @@ from rcopt.learning.analysis import (
     norm_optimal_plant_convergence,
 )
 from rcopt.learning.plant_symbol import (
-    COVER_MARGIN_RAD,
     ConfigurationCover,
     every_configuration,
     plant_symbol_condition,
-    reference_cover,
 )
 from rcopt.problem import LAWS, ProblemSpec
-from rcopt.simulation import SimulationResult, learning_law, plant_rollout, simulate
+from rcopt.simulation import (
+    SimulationResult,
+    cover_exit,
+    learning_law,
+    plant_rollout,
+    simulate,
+    trial_cover,
+)
 from rcopt.trial import TrialSetup, trial_setup
 
 __all__ = [
@@ -65,10 +70,17 @@ __all__ = [
     "law_table",
     "plot_law_rms",
     "LawConditions",
+    "LATER_TRIALS_NOT_CHECKED",
     "law_conditions",
+    "check_finite_trial",
+    "finite_trial_text",
     "plant_condition",
     "trial_cover",
 ]
+
+#: How :func:`law_conditions`'s line on the trials after the first begins (``rcopt design``
+#: checks them on the simulated trials and moves the line to what is checked).
+LATER_TRIALS_NOT_CHECKED = "that the trials after the first stay in the plant condition's cover"
 
 #: RMS error levels (rad) whose first trial the comparison reports.
 LEVELS_RAD = (1e-5, 1e-6)
@@ -170,6 +182,8 @@ class LawComparison:
                 "trial_mean_s": run.trial_mean_s,
                 "build_s": run.build_s,
                 "diverged_at": run.diverged_at,
+                "trial_cover": (None if sim.cover_check is None
+                                else sim.cover_check.as_dict()),
             }
         return {"task": self.task, "iterations": self.iterations, "method": self.method,
                 "laws": out, "wall_s": self.wall_s}
@@ -309,14 +323,50 @@ class LawConditions:
     conditions: tuple[LawConvergence, ...] = ()
     """The law's own analyses (:mod:`rcopt.learning.analysis`), the model's conditions first,
     then the plant's condition (:func:`plant_condition`)."""
+    cover: ConfigurationCover | None = None
+    """The trial's cover (:func:`trial_cover`) the plant's condition is proven over; None
+    when it is proven over every configuration, or not proven (estimated, not analysed).
+    Whether the simulated trials stay in it is checked by :func:`rcopt.simulation.simulate`
+    (:class:`rcopt.simulation.CoverCheck`)."""
+    finite_trial: LawConvergence | None = None
+    """With ``finite_trial=True`` (``rcopt verify --finite-trial``): the plant's condition at
+    the trial's own size N, :func:`plant_condition` with ``method="lanczos"``, beside the
+    long-horizon symbol that :attr:`conditions` proves: status "estimated" (a Lanczos lower
+    bound of the finite trial's norm: it can show a violation, never prove the condition),
+    not one of :attr:`conditions` (it does not decide); None otherwise."""
+    finite_trial_s: float | None = None
+    """Wall time of :attr:`finite_trial`, s."""
+    n_samples: int | None = None
+    """N + 1, the samples of the trial :attr:`finite_trial` is of."""
+    finite_trial_note: str = ""
+    """With ``finite_trial=True`` where there is nothing to estimate beside the plant
+    condition (it is the estimate already, or not analysed): why; else ``""``."""
+
+    def finite_trial_line(self) -> str | None:
+        """The finite trial's estimate in one line, labelled as such (None without it)."""
+        f = self.finite_trial
+        if f is None:
+            return self.finite_trial_note or None
+        return finite_trial_text(f.as_dict(), self.n_samples, self.finite_trial_s)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: name, holds, each condition (value, limit, margin, status, scope,
-        holds, reason; non-finite numbers as None), what is checked and what is not."""
+        holds, reason; non-finite numbers as None), what is checked and what is not, the
+        cover the plant's condition is proven over (None: every configuration, or none), and
+        with ``finite_trial`` the estimate at the trial's size (``n_samples``, ``wall_s``,
+        ``text``)."""
+        cov, f = self.cover, self.finite_trial
         return {"name": self.law, "holds": self.holds,
+                "finite_trial": None if self.finite_trial_line() is None else {
+                    **({} if f is None else f.as_dict()), "n_samples": self.n_samples,
+                    "wall_s": self.finite_trial_s, "text": self.finite_trial_line()},
                 "conditions": [c.as_dict() for c in self.conditions],
                 "checked": list(self.checked), "not_checked": list(self.not_checked),
-                "jacobian_norm": self.jacobian_norm}
+                "jacobian_norm": self.jacobian_norm,
+                "cover": None if cov is None else {
+                    "theta2_min_rad": cov.theta2_min_rad, "theta2_max_rad": cov.theta2_max_rad,
+                    "cos_range": list(cov.cos_range), "margin_rad": cov.margin_rad,
+                    "label": cov.label}}
 
     def lines(self) -> list[str]:
         """The lines ``rcopt verify`` prints."""
@@ -324,12 +374,34 @@ class LawConditions:
                 + ("the checked conditions hold" if self.holds else "a checked condition FAILS"))
         scope = ("  (the certificate's ILC analysis above is the PD law's, of [ilc] kp, kd, "
                  f"Delta_s; the law that runs is {self.law}, checked here)")
+        fin = self.finite_trial_line()
         return ([head, scope] + [f"  checked: {c}" for c in self.checked]
+                + ([] if fin is None else [f"  {fin}"])
                 + [f"  not checked: {c}" for c in self.not_checked])
 
 
+def finite_trial_text(cond: Mapping[str, Any], n_samples: int | None,
+                      wall_s: float | None) -> str:
+    """``rcopt verify --finite-trial``'s line: the Lanczos estimate of the plant's condition
+    at the trial's size (``cond``: :meth:`LawConvergence.as_dict` of :func:`plant_condition`
+    with ``method="lanczos"``), labelled as an estimate beside the long-horizon symbol."""
+    value = cond.get("value")
+    size = "" if n_samples is None else f" (N + 1 = {n_samples} samples)"
+    took = "" if wall_s is None else f"; {wall_s:.3g} s"
+    if cond.get("status") != "estimated" or value is None:
+        return (f"finite trial{size}: {cond.get('condition')}: {cond.get('status')}: "
+                f"{cond.get('reason')}{took}")
+    verdict = ("not refuted" if cond.get("holds") else "REFUTED (the lower bound is above the "
+               "limit: the finite trial's error map expands)")
+    return (f"finite trial{size}, beside the long-horizon symbol: {cond['condition']}: "
+            f"ESTIMATED lower bound {value:.9g} of the norm at the trial's size (limit "
+            f"{cond.get('limit'):g}): {verdict}; a Lanczos estimate can refute the condition, "
+            f"never prove it (scope {cond.get('scope')}{took})")
+
+
 def law_conditions(
-    spec: ProblemSpec, *, setup: TrialSetup | None = None, backend: str = "auto"
+    spec: ProblemSpec, *, setup: TrialSetup | None = None, backend: str = "auto",
+    finite_trial: bool = False,
 ) -> LawConditions:
     r"""Check the convergence condition of ``[ilc].law`` that can be checked today.
 
@@ -353,6 +425,11 @@ def law_conditions(
     its margin, but it does not certify the finite trial), or, where that analysis does not
     cover the loop, the Lanczos estimate at the trial's size (a lower bound of the norm, so
     shown but never certifying). Not checked: the linearisation around later trials.
+
+    With ``finite_trial`` (``rcopt verify --finite-trial``) and a plant condition proven by
+    the symbol, also the Lanczos estimate at the trial's own size N beside it
+    (:attr:`LawConditions.finite_trial`: shown, labelled as an estimate, not deciding; about
+    4 s on painting, so not by default).
     """
     name = spec.ilc.law
     if name == "pd":
@@ -367,11 +444,24 @@ def law_conditions(
         if law.step_rule == "norm":
             step = law.step_fraction / est0.norm**2
     plant_cond = plant_condition(law, setup, backend=backend, step_size=step)
+    finite: dict[str, Any] = {}
+    if finite_trial and plant_cond.status == "proven (long-horizon symbol)":
+        t_fin = time.perf_counter()
+        fin = plant_condition(law, setup, backend=backend, method="lanczos")
+        finite = {"finite_trial": fin, "finite_trial_s": time.perf_counter() - t_fin,
+                  "n_samples": setup.n_steps + 1}
+    elif finite_trial:  # nothing to put beside it: say why
+        finite = {"n_samples": setup.n_steps + 1, "finite_trial_note": (
+            "finite trial: the plant condition above is already the Lanczos estimate at the "
+            "trial's size (the long-horizon symbol does not analyse this loop)"
+            if plant_cond.status == "estimated" else
+            f"finite trial: not analysed, as the plant condition above ({plant_cond.reason})")}
     if plant_cond.status == "proven (long-horizon symbol)":
         cover = plant_cond.details.configurations
         first = ("the finite horizon of the trial on the plant: the plant condition is proven "
                  "for the long-horizon (bi-infinite) operator of the frozen loop, at every "
-                 f"configuration of its cover ({cover.describe()}), not for the N-sample "
+                 "configuration of its cover (in the plant condition's line), not for the "
+                 "N-sample "
                  "trial nor along the moving arm (rcopt.learning.plant_symbol)")
     else:
         first = ("a proven bound of the condition on the plant (the update's map with the "
@@ -381,9 +471,13 @@ def law_conditions(
         first,
         "the linearisation around later trials (checked at u_l = 0 without disturbance)",
     )
+    proven_over = None
     if plant_cond.status == "proven (long-horizon symbol)" and cover.margin_rad > 0:
-        not_checked += (f"that the trials after the first stay in the plant condition's cover "
-                        f"(theta2 error below {cover.margin_rad:g} rad)",)
+        proven_over = cover
+        not_checked += (f"{LATER_TRIALS_NOT_CHECKED} "
+                        f"(theta2 error below {cover.margin_rad:g} rad): rcopt simulate and "
+                        "rcopt design check every simulated trial and say which trials the "
+                        "proof covers",)
     if isinstance(law, GradientILC):
         pt = law.point(None)
         est = est0
@@ -405,7 +499,8 @@ def law_conditions(
             f"||G||_2 < {est.norm * np.sqrt(2 / phi):.4g} (a factor {np.sqrt(2 / phi):.3g} "
             "above the estimate)",) if fixed else ())
         return LawConditions(law=name, holds=holds, checked=checked, not_checked=not_checked,
-                             jacobian_norm=est.norm, conditions=conds)
+                             jacobian_norm=est.norm, conditions=conds, cover=proven_over,
+                             **finite)
     assert isinstance(law, NormOptimalILC)
     tm = law.solver.trial_map
     pt = TrialPoint(x0=law.x0, d=np.zeros(shape), stages=law.stages, params=law.params)
@@ -441,28 +536,7 @@ def law_conditions(
     )
     return LawConditions(law=name, holds=holds, checked=(*checked, plant_cond.summary()),
                          not_checked=not_checked, jacobian_norm=est.norm,
-                         conditions=(*conds, plant_cond))
-
-
-def trial_cover(setup: TrialSetup, *, margin_rad: float = COVER_MARGIN_RAD
-                ) -> ConfigurationCover:
-    """The configurations of ``setup``'s trials the plant condition covers: the reference's
-    theta2 range on the half-step grid (every RK4 stage) ``margin_rad`` wider on each side
-    (:func:`rcopt.learning.plant_symbol.reference_cover`); every configuration for an arm
-    without two joints.
-
-    Examples
-    --------
-    >>> from rcopt.problem import load_problem, problems_dir
-    >>> setup = trial_setup(load_problem(problems_dir() / "painting.toml"))
-    >>> c = trial_cover(setup)
-    >>> bool(np.all(c.contains(setup.q_r))), c.cos_range[1] < 1.0
-    (True, True)
-    """
-    if setup.n_joints != 2:
-        return every_configuration()
-    q, dq, _ = setup.reference_half
-    return reference_cover(q, dq, 0.5 * setup.sample_time_s, margin_rad=margin_rad)
+                         conditions=(*conds, plant_cond), cover=proven_over, **finite)
 
 
 def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup,
@@ -490,17 +564,16 @@ def _first_trial_in(cover: ConfigurationCover, setup: TrialSetup,
     for what, x in runs:
         q = x[:, :n]
         e2 = float(np.max(np.abs(setup.q_r[:, 1] - q[:, 1])))
-        radius = 0.5 * setup.sample_time_s * float(np.max(np.abs(x[:, n + 1])))
-        inside = cover.contains(q, radius)
-        if not np.all(inside):
-            k = int(np.flatnonzero(~inside)[0])
+        k = cover_exit(cover, q, x[:, n : 2 * n], setup.sample_time_s)
+        if k is not None:
             return dataclasses.replace(every_configuration(), label=(
                 f"every configuration: {what} leaves the trial's cover ({cover.describe()}) at "
                 f"t = {setup.t[k]:.3g} s (largest theta2 error {e2:.3g} rad)"))
         said.append(f"{what} (largest theta2 error {e2:.3g} rad)")
     return dataclasses.replace(cover, label=(
         f"{cover.label}; " + " and ".join(said) + " stay in it (every sample, with the motion "
-        "between samples); later trials are not checked"))
+        "between samples); the simulated trials are checked by rcopt simulate and rcopt "
+        "design (rcopt.simulation.CoverCheck), not here"))
 
 
 def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
@@ -628,7 +701,7 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
 
 
 def certify_law(report: Any, spec: ProblemSpec, *, setup: TrialSetup | None = None,
-                backend: str = "auto") -> Any:
+                backend: str = "auto", finite_trial: bool = False) -> Any:
     """The certificate of ``spec`` for the learning law that runs.
 
     ``report`` is :func:`rcopt.certificate.certify_problem`'s (the PD law's ILC analysis).
@@ -636,10 +709,32 @@ def certify_law(report: Any, spec: ProblemSpec, *, setup: TrialSetup | None = No
     :class:`~rcopt.certificate.StabilityReport` (a URDF arm's box certificate), it is returned
     unchanged; otherwise :func:`rcopt.certificate.with_learning_law` with
     :func:`law_conditions`: the law's own conditions decide the learning part.
+    ``finite_trial`` adds the plant condition's estimate at the trial's size
+    (:attr:`LawConditions.finite_trial`; ``rcopt verify --finite-trial``): refused for the
+    PD law, whose certificate analyses the finite trial already.
     """
+    if finite_trial:
+        check_finite_trial(spec)
     if spec.ilc.law == "pd" or not isinstance(report, StabilityReport):
         return report
-    return with_learning_law(report, law_conditions(spec, setup=setup, backend=backend))
+    return with_learning_law(report, law_conditions(spec, setup=setup, backend=backend,
+                                                    finite_trial=finite_trial))
+
+
+def check_finite_trial(spec: ProblemSpec) -> None:
+    """Refuse ``--finite-trial`` for the PD law (before any work): its certificate is of the
+    finite trial already.
+
+    Raises
+    ------
+    InputError
+        When ``[ilc].law`` is ``"pd"``.
+    """
+    if spec.ilc.law == "pd":
+        raise InputError(
+            f"--finite-trial with {spec.source}: [ilc].law = 'pd'; the PD law's certificate "
+            "is of the finite trial already (its lifted bound or symbol); expected [ilc].law "
+            "= 'gradient' or 'norm-optimal', or leave --finite-trial out.")
 
 
 def _plant_not_analysed(law: str, condition: str, reason: str) -> LawConvergence:
