@@ -636,6 +636,36 @@ SWEEP_WORK = (*HEAVY, "rcopt.sweep.run_sweep")
      "rcopt sweep: error: --samples = 0; expected a whole number >= 1."),
     (["sweep", "--task", "painting_sweep", "--samples", "2", "--search-starts", "-1", "--out",
       "OUT"], "rcopt sweep: error: --search-starts = -1; expected a whole number >= 0."),
+    # not whole numbers: one line naming the flag (argparse printed its usage, then
+    # "argument --iterations: invalid int value: '2.5'")
+    (["simulate", "--task", "painting", "--iterations", "2.5"],
+     "rcopt simulate: error: --iterations = '2.5'; expected a whole number >= 1."),
+    (["design", "--task", "painting", "--iterations", "ten", "--out", "OUT"],
+     "rcopt design: error: --iterations = 'ten'; expected a whole number >= 1."),
+    (["codegen", "--task", "painting", "--out", "OUT", "--iterations", "1e3"],
+     "rcopt codegen: error: --iterations = '1e3'; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "x", "--out", "OUT"],
+     "rcopt sweep: error: --samples = 'x'; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--workers", "2.0", "--out", "OUT"],
+     "rcopt sweep: error: --workers = '2.0'; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--iterations", "", "--out", "OUT"],
+     "rcopt sweep: error: --iterations = ''; expected a whole number >= 1."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--search-starts", "one", "--out",
+      "OUT"], "rcopt sweep: error: --search-starts = 'one'; expected a whole number >= 0."),
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--search-rounds", "0.5", "--out",
+      "OUT"], "rcopt sweep: error: --search-rounds = '0.5'; expected a whole number >= 0."),
+    # argparse's other refusals, one line too
+    (["design", "--task", "painting", "--placement", "even", "--out", "OUT"],
+     "rcopt design: error: --placement = 'even'; expected one of 'uniform', 'nonuniform', "
+     "'optimized'."),
+    (["verify", "--task", "painting", "--samples", "3"],
+     "rcopt verify: error: unrecognized arguments: --samples 3; see `rcopt verify --help`."),
+    (["sweep", "--task", "painting_sweep", "--out", "OUT"],
+     "rcopt sweep: error: the following arguments are required: --samples; see `rcopt sweep "
+     "--help`."),
+    (["desing", "--task", "painting"],
+     "rcopt: error: 'desing' is not a command; expected one of 'tasks', 'check', 'simulate', "
+     "'verify', 'design', 'codegen', 'sweep'."),
     (["design", "--task", "painting", "--methods", "cubic,quintc", "--out", "OUT"],
      "rcopt design: error: --methods = 'cubic,quintc': 'quintc' is not a spline method; expected "
      "a comma-separated list of distinct spline methods from cubic, improved, quintic, "
@@ -648,6 +678,18 @@ SWEEP_WORK = (*HEAVY, "rcopt.sweep.run_sweep")
      "comma-separated list of distinct spline methods from cubic, improved, quintic, rational."),
     (["verify", "--task", "painting", "--out", ""],
      "rcopt verify: error: --out '': an empty path; expected a folder path."),
+    (["check", "--task", " "],
+     "rcopt check: error: --task ' ': an empty name; expected a shipped task's name (see "
+     "`rcopt tasks`) or the path to a TOML problem file."),
+    # the sweep ran into its default folder (sweep-<task>) with --out ''
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--out", ""],
+     "rcopt sweep: error: --out '': an empty path; expected a folder path."),
+    # --workers was ignored with --scheduler
+    (["sweep", "--task", "painting_sweep", "--samples", "2", "--workers", "3", "--scheduler",
+      "tcp://127.0.0.1:8786", "--out", "OUT"],
+     "rcopt sweep: error: --workers 3 with --scheduler tcp://127.0.0.1:8786: the scheduler's "
+     "own workers run the study; expected --workers only for the local cluster (without "
+     "--scheduler)."),
 ])
 def test_bad_flags_are_refused_before_any_work_naming_the_flag(argv, message, tmp_path,
                                                                monkeypatch, capsys):
@@ -822,3 +864,104 @@ def test_verify_box_task_certifies_a_urdf_arm_over_the_task_joint_box(monkeypatc
     assert cli.main(["verify", "--task", "painting", "--box", "task"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("rcopt verify: error: --box task with ") and "planar arm" in err
+
+
+def test_the_law_comparison_has_its_own_stage_line(tmp_path):
+    """rcopt design --laws: the comparison's lines are '[laws <method>] ...', not a second
+    '[simulation <method>] ...' that reads as the method's simulation run again."""
+    from rcopt.pipeline import design
+    from rcopt.problem import load_problem
+
+    lines: list[str] = []
+    design(load_problem(painting_variant(tmp_path, SMALL)), methods=["cubic"], iterations=2,
+           codegen=False, laws=("pd",), progress=lambda event: lines.append(event.line()))
+    assert lines.count("[simulation cubic] ...") == 1, lines
+    start = lines.index("[laws cubic] ...")
+    done = [x for x in lines[start:] if x.startswith("[laws cubic] done in ")]
+    assert len(done) == 1 and done[0].split(": ", 1)[1].startswith("pd "), lines
+    assert done[0].endswith(" rad"), done
+
+
+def test_quiet_silences_the_progress_lines_of_verify_and_sweep(tmp_path, monkeypatch, capsys):
+    """--quiet, as rcopt design's: verify's start line and 'still certifying' lines, and the
+    sweep's progress (rcopt.sweep.SweepSettings.progress), are off; errors still show."""
+    import time
+
+    import rcopt.certificate
+    import rcopt.sweep
+    from rcopt.errors import InputError
+
+    def slow(spec, **kwargs):
+        time.sleep(0.8)
+        raise InputError("stand-in certificate: stop here")
+
+    monkeypatch.setattr(rcopt.certificate, "certify_problem", slow)
+    monkeypatch.setattr(cli, "VERIFY_HEARTBEAT_S", 0.0)
+    assert cli.main(["verify", "--task", "painting_sweep", "--scope", "set", "--quiet"]) == 2
+    assert capsys.readouterr().err == "rcopt verify: error: stand-in certificate: stop here\n"
+    seen = []
+
+    def fake_run(spec, out, settings, *, force=False):
+        seen.append(settings.progress)
+        raise InputError("stand-in study: stop here")
+
+    monkeypatch.setattr(rcopt.sweep, "run_sweep", fake_run)
+    for quiet in ([], ["--quiet"]):
+        assert cli.main(["sweep", "--task", "painting_sweep", "--samples", "2", "--out",
+                         str(tmp_path / "s"), *quiet]) == 2
+    assert seen == [True, False]
+
+
+def test_readme_and_tutorial_describe_the_progress_lines():
+    """The 'still running' lines as the code prints them, at its intervals, are in README.md
+    and docs/tutorial.md (where a user meets them), with --quiet that drops them."""
+    import re
+
+    from rcopt import trajectory
+
+    ipopt = trajectory._Heartbeat("quintic", "optimized placement", None)
+    lines = {
+        "design": f"[simulation quintic] ... still running after {cli.DESIGN_HEARTBEAT_S:.0f} s",
+        "ipopt": f"{ipopt.prefix} after {trajectory.HEARTBEAT_S:.0f} s{ipopt.suffix}",
+        "verify": (f"rcopt verify: ... still certifying after {cli.VERIFY_HEARTBEAT_S:.0f} s "
+                   f"({cli._VERIFY_SCOPES['plant']})"),
+    }
+    for doc in ("README.md", "docs/tutorial.md"):
+        text = " ".join((ROOT / doc).read_text().split())  # as wrapped
+        for name, line in lines.items():
+            assert line in text, (doc, name, line)
+        assert re.search(r"`--quiet` drops (them|these lines)", text), doc
+
+
+def test_long_simulate_and_codegen_say_they_are_still_running(tmp_path, monkeypatch, capsys):
+    """rcopt codegen (a URDF arm's package takes tens of seconds) and rcopt simulate off a
+    terminal (its bar shows on one only) print a 'still running' line every
+    DESIGN_HEARTBEAT_S seconds; --quiet / --no-progress drop it (both were silent)."""
+    import time
+
+    import rcopt.codegen
+    import rcopt.simulation
+    from rcopt.errors import InputError
+
+    def slow(*args, **kwargs):
+        time.sleep(1.2)
+        raise InputError("stand-in: stop here")
+
+    monkeypatch.setattr(rcopt.simulation, "simulate", slow)
+    monkeypatch.setattr(rcopt.codegen, "write_package", slow)
+    monkeypatch.setattr(rcopt.codegen, "require_compiler", lambda: None)
+    monkeypatch.setattr(cli, "DESIGN_HEARTBEAT_S", 0.0)
+    runs = {
+        "simulate": (["simulate", "--task", "painting"], "--no-progress",
+                     " (trials of painting.toml)"),
+        "codegen": (["codegen", "--task", "painting", "--out", str(tmp_path / "c")], "--quiet",
+                    " (the learning trials, the C package and its compilation)"),
+    }
+    for name, (argv, quiet, suffix) in runs.items():
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.splitlines()
+        beats = [x for x in err if x.startswith(f"rcopt {name}: ... still running after ")]
+        assert beats and all(x.endswith(" s" + suffix) for x in beats), err
+        assert err[-1] == f"rcopt {name}: error: stand-in: stop here"
+        assert cli.main([*argv, quiet]) == 2
+        assert capsys.readouterr().err == f"rcopt {name}: error: stand-in: stop here\n"
