@@ -473,6 +473,12 @@ class StabilityReport:
         if self.plant_ilc is not None:
             pi = self.plant_ilc
             lines.append(f"  {'ILC, mismatched sampled loop':<30} {pi.verdict}: {pi.reason}")
+        if self.law is None and not (all(j.verdict == "monotonic" for j in ilc.joints) and (
+                self.plant_ilc is None or self.plant_ilc.certified)):
+            from rcopt.learning.q_design import q_filter_hint  # the PD law: what to set
+
+            hint = q_filter_hint(ilc, monotone=False)
+            lines += [f"  {'hint':<30} {hint}"] if hint else []
         if self.robustness is not None:
             rb = self.robustness
             lines.append(

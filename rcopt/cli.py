@@ -67,10 +67,14 @@ def resolve_task(task: str) -> Path:
 
 
 def _load(args: argparse.Namespace) -> ProblemSpec:
-    """Load and validate ``--task``."""
+    """Load and validate ``--task``; a designed Q-filter cutoff is designed here, once."""
     from rcopt.problem import load_problem
+    from rcopt.q_filter import resolve_q_filter
 
-    return load_problem(resolve_task(args.task))
+    spec, choice = resolve_q_filter(load_problem(resolve_task(args.task)))
+    if choice is not None:
+        print(choice.reason, file=sys.stderr)
+    return spec
 
 
 def _preflight(spec: ProblemSpec, command: str) -> None:

@@ -52,6 +52,7 @@ from rcopt.errors import (
 )
 from rcopt.law_comparison import LawComparison, certify_law, compare_laws, law_conditions
 from rcopt.problem import PLACEMENTS, SPLINE_METHODS, ProblemSpec
+from rcopt.q_filter import resolve_q_filter
 from rcopt.robot import RobotModel
 from rcopt.simulation import SimulationResult, simulate
 from rcopt.splines import Trajectory, TrajectoryMetrics, trajectory_metrics
@@ -960,6 +961,7 @@ def design(
     """
     t_total = time.perf_counter()
     started = datetime.now(UTC).isoformat(timespec="seconds")
+    spec, _ = resolve_q_filter(spec)  # [ilc].q_filter_cutoff_hz = "design": once, here
     placement = spec.trajectory.placement if placement is None else placement
     check_choice("placement", placement, PLACEMENTS)
     chosen = _check_methods(spec, methods, placement)

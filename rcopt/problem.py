@@ -611,8 +611,16 @@ class IlcSpec:
     kd: tuple[float, ...] = _f("joint0+", "1/s or N m s/rad", "Learning gain on e'(t + Delta).")
     Delta_s: float = _f("float0+", "s", "Anticipation time shift Delta.", 0.001)
     q_filter_cutoff_hz: float | None = _f(
-        "float+", "Hz", "Cutoff of the zero-phase low-pass Q-filter (omit for none).", None
+        "cutoff", "Hz",
+        "Cutoff of the zero-phase low-pass Q-filter (omit for none), or \"design\": the "
+        "cutoff designed from the convergence analysis and the noise of two trials without "
+        "learning (docs/learning.md, \"Designing the Q-filter\"; form = 'scaled' only).",
+        None,
     )
+    q_filter_design: str | None = field(default=None, metadata={"kind": "internal"})
+    """``"requested"`` when the file sets ``q_filter_cutoff_hz = "design"`` (the cutoff is None
+    until :func:`rcopt.q_filter.resolve_q_filter` designs it), then the designed cutoff's
+    reason; None when the file gives a number or no filter."""
     iterations: int = _f("int+", "-", "Number of trials to run.", 80)
     divergence_factor: float = _f(
         "float+",
@@ -1213,6 +1221,10 @@ _SIGN_PLURAL = {"": "numbers", "+": "positive numbers", "0+": "numbers >= 0"}
 def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str) -> Any:
     kind: str = meta["kind"]
     unit_txt = "" if unit in ("-", "") else f" in {unit}"
+    if kind == "cutoff":  # a positive number, or "design" (resolved after loading)
+        if raw == "design":
+            return raw
+        return _number(ctx, key, raw, "+", f"a positive number{unit_txt} or \"design\"")
     if kind.startswith("float"):
         sign = kind[len("float") :]
         return _number(ctx, key, raw, sign, _SIGN_WORDS[sign] + unit_txt)
@@ -1500,6 +1512,13 @@ def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
             spec.ilc.Delta_s,
             f"a time shift below half the trial ({spec.duration_s} s)",
         )
+    if spec.ilc.q_filter_design == "requested" and spec.ilc.form != "scaled":
+        raise ctx.fail(
+            "[ilc].q_filter_cutoff_hz",
+            "design",
+            "a number in Hz with [ilc].form = 'torque' (\"design\" designs from the scaled "
+            "law's decoupled map; set form = 'scaled' or give the cutoff)",
+        )
     if spec.ilc.q_filter_cutoff_hz is not None and spec.ilc.q_filter_cutoff_hz >= 0.5 / h:
         raise ctx.fail(
             "[ilc].q_filter_cutoff_hz",
@@ -1781,6 +1800,10 @@ def load_problem(path: str | Path) -> ProblemSpec:
         if "gravity" not in robot:
             extra["gravity"] = (0.0, 0.0, -9.81)
         values["robot"] = dataclasses.replace(values["robot"], **extra)
+    il = values.get("ilc")
+    if il is not None and il.q_filter_cutoff_hz == "design":
+        values["ilc"] = dataclasses.replace(il, q_filter_cutoff_hz=None,
+                                            q_filter_design="requested")
     spec = ProblemSpec(**values)
     _check_consistency(ctx, spec)
     return spec

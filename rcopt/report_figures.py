@@ -636,5 +636,16 @@ def render_figures(
         if result.spec.path is None:
             caption = _JOINT_PATH_CAPTIONS.get(name, caption)
         out.append(RenderedFigure(name=name, caption=caption, png=png))
-    return tuple(out)
+    return tuple(out) + _q_filter_figures(result)
+
+
+def _q_filter_figures(result: DesignResult) -> tuple[RenderedFigure, ...]:
+    """The PD law's Q-filter figure (:mod:`rcopt.q_filter`) where it applies, else none."""
+    from rcopt.q_filter import FIGURE_CAPTION, FIGURE_NAME, q_filter_figure, shows_q_filter_figure
+
+    if not shows_q_filter_figure(result.spec):
+        return ()
+    sim = result.methods[result.best_method or next(iter(result.methods))].simulation
+    return (RenderedFigure(name=FIGURE_NAME, caption=FIGURE_CAPTION,
+                           png=q_filter_figure(result.spec, sim)),)
 

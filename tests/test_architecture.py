@@ -28,7 +28,7 @@ LAYER_MODULES = {
         "box_certificate", "_verify_figure", "certificate", "codegen",
     ],
     "composition": [
-        "preflight", "law_comparison", "pipeline", "report_figures", "report", "sweep",
+        "preflight", "law_comparison", "q_filter", "pipeline", "report_figures", "report", "sweep",
     ],
     "entry": ["cli"],
 }

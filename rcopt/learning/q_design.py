@@ -48,7 +48,17 @@ __all__ = [
     "q_filter_magnitude",
     "error_spectrum",
     "design_q_filter",
+    "loop_responses",
+    "predicted_error_psd",
+    "monotone_cutoff",
+    "q_filter_hint",
+    "MONOTONE_TARGET",
 ]
+
+#: The target of sup |Q||L| when a cutoff is designed for a problem file: 1 - the certificate's
+#: learning margin (``rcopt.certificate.LEARNING_MARGIN`` = 1e-3), the threshold its verdict
+#: compares the proven bound with.
+MONOTONE_TARGET = 1.0 - 1e-3
 
 
 def _omega(sample_time_s: float, omega_rad_s: Any | None) -> np.ndarray:
@@ -122,6 +132,15 @@ def q_filter_magnitude(cutoff_hz: float, sample_time_s: float, omega_rad_s: Any)
     wc = 2.0 * math.pi * fc
     F = control.c2d(control.tf([1.0], [1.0 / wc, 1.0]), h, method="zoh")
     return np.abs(np.asarray(control.frequency_response(F, w).complex).reshape(-1)) ** 2
+
+
+def _q_magnitude_closed_form(cutoff_hz: float, sample_time_s: float, w: np.ndarray
+                             ) -> np.ndarray:
+    """|F|^2 of python-control's ZOH discretisation in closed form, F = (1 - a)/(z - a) with
+    a = exp(-w_c h): the bisection's inner loop (c2d per call costs ~10 ms; the designed
+    filter's curve is :func:`q_filter_magnitude`'s, equal to round-off)."""
+    a = math.exp(-2.0 * math.pi * cutoff_hz * sample_time_s)
+    return (1.0 - a) ** 2 / np.abs(np.exp(1j * w * sample_time_s) - a) ** 2
 
 
 def error_spectrum(e: Any, sample_time_s: float, *, segment: int = 1024
@@ -234,7 +253,7 @@ def design_q_filter(
     nyq_hz = 0.5 / h
 
     def sup(fc: float) -> float:
-        return float(np.max(q_filter_magnitude(fc, h, w) * absL))
+        return float(np.max(_q_magnitude_closed_form(fc, h, w) * absL))
 
     lo = 1e-6 * nyq_hz
     if sup(lo) > gamma:
@@ -266,8 +285,156 @@ def design_q_filter(
     fc = f_mono if f_noise is None else min(f_mono, f_noise)
     if not math.isfinite(fc):
         fc = nyq_hz  # no filter needed: the widest the simulator's filter takes
+    Qm = q_filter_magnitude(fc, h, w)  # the designed filter, discretised by python-control
     return QFilterDesign(
         cutoff_hz=float(fc), monotone_cutoff_hz=float(f_mono), noise_cutoff_hz=f_noise,
-        contraction=sup(fc), omega_rad_s=w, Q_magnitude=q_filter_magnitude(fc, h, w),
+        contraction=float(np.max(Qm * absL)), omega_rad_s=w, Q_magnitude=Qm,
         learning_factor=absL,
     )
+
+
+def loop_responses(
+    Kp: float, Kd: float, kp: float, kd: float, *, sample_time_s: float, Delta_s: float,
+    omega_rad_s: Any,
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""The learning factor L and the map :math:`G_e` from w to e of one joint, on a grid.
+
+    :math:`G_e(z) = C_e (zI - A_d)^{-1} B_d` is the ZOH discretisation (python-control) of
+    :math:`\ddot e + K_d \dot e + K_p e = w` read at e, so that :math:`H = k_p G_e + k_d G_v`
+    and :math:`L = 1 - e^{j\omega\Delta} H` (:func:`learning_factor`).
+
+    Returns
+    -------
+    L, G_e : numpy.ndarray of complex, shape (F,)
+
+    Examples
+    --------
+    >>> L, G = loop_responses(100, 20, 100, 20, sample_time_s=1e-3, Delta_s=1e-3,
+    ...                       omega_rad_s=[0.0])
+    >>> round(float(abs(G[0])) * 100, 9), round(float(abs(L[0])), 9)
+    (1.0, 0.0)
+    """
+    import control
+
+    w, L = learning_factor(Kp, Kd, kp, kd, sample_time_s=sample_time_s, Delta_s=Delta_s,
+                           omega_rad_s=omega_rad_s)
+    sys_c = control.ss([[0.0, 1.0], [-float(Kp), -float(Kd)]], [[0.0], [1.0]], [[1.0, 0.0]],
+                       [[0.0]])
+    Ge = control.frequency_response(control.c2d(sys_c, sample_time_s, method="zoh"), w)
+    return L, np.asarray(Ge.complex).reshape(-1)
+
+
+def predicted_error_psd(
+    L: Any, G_e: Any, Q: Any, repeating_psd: Any, noise_psd: Any
+) -> np.ndarray:
+    r"""The PSD of the tracking error the PD iteration settles at, per frequency.
+
+    With a repeating error :math:`e_1` (PSD :math:`S_r`) and a learning signal
+    :math:`k_p e + k_d \dot e` whose non-repeating part (noise of the sensors and what does
+    not repeat in the trial) is white from trial to trial with PSD :math:`S_n`, the iteration
+    :math:`w_{i+1} = Q(w_i - e^{j\omega\Delta}(k_p e_i + k_d \dot e_i))` settles at
+
+    .. math::
+
+        S_{e,\infty} = \frac{|1 - Q|^2}{|1 - QL|^2} S_r
+                       + \frac{|G_e|^2 |Q|^2}{1 - |QL|^2} S_n ,
+
+    the first term the part a filter with Q < 1 leaves unlearnt, the second the noise the law
+    feeds from trial to trial into w (a random walk where :math:`|QL| \to 1`; infinite where
+    :math:`|QL| \ge 1`). The non-repeating error of the trial itself adds to both alike and is
+    left out. Scope: the long-horizon linear decoupled map of one joint.
+
+    Parameters
+    ----------
+    L, G_e : array_like of complex, shape (F,)
+        :func:`loop_responses` on the spectra's frequencies.
+    Q : array_like, shape (F,)
+        The zero-phase filter's (real) response, 1 for none.
+    repeating_psd : array_like, shape (F,)
+        :math:`S_r`, rad^2/Hz.
+    noise_psd : array_like, shape (F,)
+        :math:`S_n` of the learning signal, (rad/s^2)^2/Hz in the scaled form.
+
+    Returns
+    -------
+    numpy.ndarray, shape (F,)
+        rad^2/Hz (inf where :math:`|QL| \ge 1` and the noise is not zero).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> predicted_error_psd([0.5], [0.01], [1.0], [2.0], [0.0])  # Q = 1 learns all of it
+    array([0.])
+    """
+    L_, G_, Q_ = (np.asarray(a) for a in (L, G_e, Q))
+    Sr, Sn = np.asarray(repeating_psd, float), np.asarray(noise_psd, float)
+    QL2 = np.abs(Q_ * L_) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bias = np.abs(1.0 - Q_) ** 2 / np.abs(1.0 - Q_ * L_) ** 2 * Sr
+        var = np.where(Sn > 0, np.abs(G_) ** 2 * np.abs(Q_) ** 2 * Sn
+                       / np.where(QL2 < 1.0, 1.0 - QL2, 0.0), 0.0)
+    return np.where(np.isfinite(bias), bias, 0.0) + var
+
+
+def monotone_cutoff(
+    Kp: float, Kd: float, kp: float, kd: float, *, sample_time_s: float, Delta_s: float,
+    contraction: float = MONOTONE_TARGET,
+) -> float:
+    """The largest cutoff below the Nyquist frequency with sup |Q||L| <= contraction, Hz.
+
+    :func:`design_q_filter`'s bisection, capped at 0.999 of the Nyquist frequency (the widest
+    cutoff ``[ilc].q_filter_cutoff_hz`` takes) where it allows more.
+
+    Examples
+    --------
+    >>> monotone_cutoff(100, 20, 100, 20, sample_time_s=1e-3, Delta_s=5e-3)
+    499.5
+    >>> round(monotone_cutoff(100, 20, 100, 20, sample_time_s=1e-3, Delta_s=5e-3,
+    ...                       contraction=0.95), 1)
+    375.6
+    """
+    d = design_q_filter(Kp, Kd, kp, kd, sample_time_s=sample_time_s, Delta_s=Delta_s,
+                        contraction=contraction)
+    return float(min(d.monotone_cutoff_hz, 0.999 * 0.5 / sample_time_s))
+
+
+def q_filter_hint(ilc: Any, *, monotone: bool) -> str | None:
+    """One line for ``rcopt verify`` when the PD iteration is not monotone because of the shift.
+
+    Parameters
+    ----------
+    ilc : rcopt.ilc_convergence.IlcAnalysis
+        The certificate's nominal analysis (gains per joint, h, Delta, delta, cutoff, form).
+    monotone : bool
+        Whether the certificate found the iteration monotone (nominal and, where analysed,
+        the plant's loop).
+
+    Returns
+    -------
+    str or None
+        ``set [ilc].q_filter_cutoff_hz = <f> ...`` with the largest cutoff that keeps the
+        margin on the nominal long-horizon map (:func:`monotone_cutoff`, the lowest over the
+        joints), when the iteration is not monotone, the shift is two or more samples and the
+        law is in the scaled form, and that cutoff is below the file's (none, or too wide);
+        else None.
+
+    Examples
+    --------
+    >>> from rcopt.ilc_convergence import ilc_convergence
+    >>> a = ilc_convergence([100.0], [20.0], [100.0], [20.0], sample_time_s=1e-3,
+    ...                     duration_s=0.5, Delta_s=5e-3)
+    >>> q_filter_hint(a, monotone=False)[:40]
+    'set [ilc].q_filter_cutoff_hz = 499.5 (th'
+    """
+    if monotone or not ilc.analysed or ilc.delta < 2 or ilc.form != "scaled":
+        return None
+    h, D = ilc.sample_time_s, ilc.Delta_s
+    fc = min(monotone_cutoff(j.Kp, j.Kd, j.kp, j.kd, sample_time_s=h, Delta_s=D)
+             for j in ilc.joints)
+    now = ilc.q_filter_cutoff_hz
+    if now is not None and now <= fc:
+        return None  # the file's filter is not too wide by this analysis: something else
+    return (f"set [ilc].q_filter_cutoff_hz = {fc:.4g} (the largest cutoff with sup |Q||L| <= "
+            f"{MONOTONE_TARGET:g} on the nominal long-horizon map, delta = {ilc.delta} samples"
+            + ("" if now is None else f"; the file's {now:g} Hz is wider")
+            + "), or = \"design\" to weigh the file's noise too (docs/learning.md)")
