@@ -153,7 +153,7 @@ def _contraction(spec: ProblemSpec, cutoff_hz: float) -> tuple[float, float]:
                                   np.linspace(0.0, math.pi / h, 2001)]))
     Q = q_filter_magnitude(cutoff_hz, h, w)
     best, at = -1.0, 0.0
-    for g in _gains(spec):
+    for g in sorted(set(_gains(spec))):  # joints with the same gains: one curve
         L, _ = loop_responses(*g, sample_time_s=h, Delta_s=D, omega_rad_s=w)
         c = Q * np.abs(L)
         k = int(np.argmax(c))
@@ -194,7 +194,7 @@ def resolve_q_filter(spec: ProblemSpec) -> tuple[ProblemSpec, QFilterChoice | No
         return spec, None
     h, D = spec.simulation.sample_time_s, il.Delta_s
     gains = _gains(spec)
-    f_mono = min(monotone_cutoff(*g, sample_time_s=h, Delta_s=D) for g in gains)
+    f_mono = min(monotone_cutoff(*g, sample_time_s=h, Delta_s=D) for g in set(gains))
     noisy = _non_repeating(spec)
     fc, rms, rms_mono = f_mono, None, None
     if noisy:
@@ -263,6 +263,7 @@ def q_filter_figure(spec: ProblemSpec, simulation: SimulationResult) -> bytes:
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import LogFormatter
 
     h, il = spec.simulation.sample_time_s, spec.ilc
     nyq = 0.5 / h
@@ -271,8 +272,11 @@ def q_filter_figure(spec: ProblemSpec, simulation: SimulationResult) -> bytes:
     L, _ = loop_responses(*_gains(spec)[0], sample_time_s=h, Delta_s=il.Delta_s, omega_rad_s=w)
     fc = il.q_filter_cutoff_hz
     Q = np.ones_like(f) if fc is None else q_filter_magnitude(fc, h, w)
-    fig = Figure(figsize=(8.0, 5.6), dpi=100, layout="constrained")
+    # fixed margins, major grid lines only: the constrained layout and the log axes' minor
+    # ticks were 80 % of the drawing time
+    fig = Figure(figsize=(8.0, 5.6), dpi=100)
     FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=0.1, right=0.98, top=0.94, bottom=0.09, hspace=0.08)
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     top.semilogx(f, Q, color="C0", label="|Q|" + ("" if fc is not None else " (no filter)"))
     top.semilogx(f, np.abs(L), color="C1", label="|L| = |1 - e^{jw Delta} H|")
@@ -296,10 +300,15 @@ def q_filter_figure(spec: ProblemSpec, simulation: SimulationResult) -> bytes:
     bottom.set_xlabel("frequency (Hz)")
     for ax in (top, bottom):
         if fc is not None:
-            ax.axvline(fc, color="C0", lw=0.8, ls=":")
-        ax.grid(True, which="both", lw=0.3)
+            ax.axvline(fc, color="C0", lw=0.8, ls=":",
+                       label=f"cutoff {fc:.4g} Hz" if ax is top else None)
+        ax.grid(True, which="major", lw=0.3)
+        ax.minorticks_off()
         ax.legend(fontsize=8, loc="lower left")
     bottom.set_xlim(f[0], nyq)
+    plain = LogFormatter(labelOnlyBase=True)  # plain text: no mathtext to lay out per label
+    for axis in (bottom.xaxis, bottom.yaxis):
+        axis.set_major_formatter(plain)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     return buf.getvalue()

@@ -89,10 +89,11 @@ def test_design_gives_the_cutoff_design_q_filter_gives(tmp_path, Delta_s):
     spec = load_problem(_painting(tmp_path, Delta_s=Delta_s))
     done, choice = resolve_q_filter(spec)
     c, il = spec.controller, spec.ilc
+    gains = {(c.Kp[j], c.Kd[j], il.kp[j], il.kd[j]) for j in range(spec.n_joints)}
     expected = min(
-        min(design_q_filter(c.Kp[j], c.Kd[j], il.kp[j], il.kd[j], sample_time_s=1e-3,
-                            Delta_s=Delta_s, contraction=1 - 1e-3).monotone_cutoff_hz, 499.5)
-        for j in range(spec.n_joints))
+        min(design_q_filter(*g, sample_time_s=1e-3, Delta_s=Delta_s,
+                            contraction=1 - 1e-3).monotone_cutoff_hz, 499.5)
+        for g in gains)
     assert MONOTONE_TARGET == 1 - 1e-3
     assert done.ilc.q_filter_cutoff_hz == pytest.approx(expected, rel=1e-12)
     assert choice is not None and not choice.noisy and choice.cutoff_hz == expected
@@ -182,10 +183,15 @@ def test_design_report_has_the_q_filter_figure_with_its_caption(tmp_path):
     from rcopt.pipeline import design
     from rcopt.report import write_report
 
-    spec = load_problem(_painting(tmp_path))
+    spec = load_problem(_painting(tmp_path, Delta_s=0.03))
+    spec = dataclasses.replace(spec, path=dataclasses.replace(  # a short trial: a fast test
+        spec.path, durations_s=(0.4, 0.8, 0.4)))
     res = design(spec, methods=["rational"], iterations=2, codegen=False, scope="nominal")
-    assert res.spec.ilc.q_filter_cutoff_hz == 499.5  # resolved at the start, used throughout
-    assert res.stability.ilc.q_filter_cutoff_hz == 499.5
+    fc = resolve_q_filter(spec)[0].ilc.q_filter_cutoff_hz
+    assert fc is not None and fc < 100.0
+    # resolved at the start, the same number in the trials and the certificate
+    assert res.spec.ilc.q_filter_cutoff_hz == fc == res.stability.ilc.q_filter_cutoff_hz
+    assert f"Q-filter at {fc:g} Hz" in res.methods["rational"].simulation.learning
     out = write_report(res, tmp_path / "report")
     png = (out / FIGURE_NAME).read_bytes()
     assert png[:4] == b"\x89PNG"

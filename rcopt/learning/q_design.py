@@ -109,7 +109,9 @@ def learning_factor(
     # e'' + Kd e' + Kp e = w, output kp e + kd e' (formulation.md §3), held input: ZOH
     sys_c = control.ss([[0.0, 1.0], [-Kp_, -Kd_]], [[0.0], [1.0]], [[kp_, kd_]], [[0.0]])
     sys_d = control.c2d(sys_c, h, method="zoh")
-    H = np.asarray(control.frequency_response(sys_d, w).complex).reshape(-1)
+    # as a transfer function: its response is two polynomials (the state-space response
+    # solves a 2 x 2 system per frequency, 20 times slower)
+    H = np.asarray(control.frequency_response(control.ss2tf(sys_d), w).complex).reshape(-1)
     # [1] Eq. (18) / formulation.md §3: the iteration's symbol 1 - e^{jw Delta} H(e^{jwh})
     return w, 1.0 - np.exp(1j * w * D) * H
 
@@ -320,7 +322,8 @@ def loop_responses(
                            omega_rad_s=omega_rad_s)
     sys_c = control.ss([[0.0, 1.0], [-float(Kp), -float(Kd)]], [[0.0], [1.0]], [[1.0, 0.0]],
                        [[0.0]])
-    Ge = control.frequency_response(control.c2d(sys_c, sample_time_s, method="zoh"), w)
+    Ge = control.frequency_response(
+        control.ss2tf(control.c2d(sys_c, sample_time_s, method="zoh")), w)
     return L, np.asarray(Ge.complex).reshape(-1)
 
 
