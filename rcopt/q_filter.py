@@ -47,6 +47,7 @@ from rcopt.ilc import delta_samples
 from rcopt.learning.q_design import (
     MONOTONE_TARGET,
     error_spectrum,
+    learning_factor,
     loop_responses,
     monotone_cutoff,
     predicted_error_psd,
@@ -269,7 +270,8 @@ def q_filter_figure(spec: ProblemSpec, simulation: SimulationResult) -> bytes:
     nyq = 0.5 / h
     f = np.geomspace(0.05, nyq, 600)
     w = 2 * math.pi * f
-    L, _ = loop_responses(*_gains(spec)[0], sample_time_s=h, Delta_s=il.Delta_s, omega_rad_s=w)
+    _, L = learning_factor(*_gains(spec)[0], sample_time_s=h, Delta_s=il.Delta_s,
+                           omega_rad_s=w)
     fc = il.q_filter_cutoff_hz
     Q = np.ones_like(f) if fc is None else q_filter_magnitude(fc, h, w)
     # fixed margins, major grid lines only: the constrained layout and the log axes' minor

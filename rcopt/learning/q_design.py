@@ -109,9 +109,7 @@ def learning_factor(
     # e'' + Kd e' + Kp e = w, output kp e + kd e' (formulation.md §3), held input: ZOH
     sys_c = control.ss([[0.0, 1.0], [-Kp_, -Kd_]], [[0.0], [1.0]], [[kp_, kd_]], [[0.0]])
     sys_d = control.c2d(sys_c, h, method="zoh")
-    # as a transfer function: its response is two polynomials (the state-space response
-    # solves a 2 x 2 system per frequency, 20 times slower)
-    H = np.asarray(control.frequency_response(control.ss2tf(sys_d), w).complex).reshape(-1)
+    H = np.asarray(control.frequency_response(sys_d, w).complex).reshape(-1)
     # [1] Eq. (18) / formulation.md §3: the iteration's symbol 1 - e^{jw Delta} H(e^{jwh})
     return w, 1.0 - np.exp(1j * w * D) * H
 
