@@ -1235,6 +1235,9 @@ def certify_urdf_problem(
     -------
     BoxCertificate
     """
+    from rcopt.problem import require_q_filter_resolved
+
+    require_q_filter_resolved(spec, "rcopt.box_certificate.certify_urdf_problem")
     from rcopt.plant_ilc import symbol_bound
 
     LEARNING_MARGIN, LEARNING_ACCURACY = margin, accuracy  # noqa: N806  (the certificate's)

@@ -1051,6 +1051,9 @@ def certify_problem(
     >>> dict(certify_problem(spec).coverage)["gain LMI"]
     'plant of the file (bounded friction, disturbance, base motion and model error)'
     """
+    from rcopt.problem import require_q_filter_resolved
+
+    require_q_filter_resolved(spec, "rcopt.certificate.certify_problem")
     if scope not in SCOPES:
         raise InputError(f"scope = {scope!r}; expected one of {', '.join(map(repr, SCOPES))}.")
     if scope == "set" and spec.uncertainty is None:

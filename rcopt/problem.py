@@ -35,6 +35,7 @@ from rcopt.urdf import JointLimits, urdf_joint_limits
 
 __all__ = [
     "TaskSpec",
+    "require_q_filter_resolved",
     "FrictionSpec",
     "RobotSpec",
     "DisturbanceSpec",
@@ -2147,3 +2148,22 @@ _UNCERTAINTY_UNITS = {
     "heave_frequency_min_hz": "Hz", "noise_torque_std_min": "N m", "com_offset_min_m": "m",
     "q_noise_std_min": "rad", "dq_noise_std_min": "rad/s",
 }
+
+
+def require_q_filter_resolved(spec: ProblemSpec, what: str) -> None:
+    """Refuse a problem whose ``[ilc].q_filter_cutoff_hz = "design"`` is not resolved yet.
+
+    The cutoff is designed once, from a simulation, by :func:`rcopt.q_filter.resolve_q_filter`
+    (every CLI command and :func:`rcopt.pipeline.design` call it); ``what`` (say
+    ``"rcopt.simulation.simulate"``) would otherwise run without the filter the file asks for.
+
+    Raises
+    ------
+    InputError
+        Naming the file, the key, and what to call first.
+    """
+    if spec.ilc.q_filter_design == "requested":
+        raise InputError(
+            f"{spec.source}: [ilc].q_filter_cutoff_hz = \"design\" is not resolved; expected "
+            f"spec = rcopt.q_filter.resolve_q_filter(spec) before {what} (it designs the "
+            "cutoff once; without it the law would run with no Q-filter)")

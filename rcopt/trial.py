@@ -33,7 +33,7 @@ from rcopt.arms import model_arm, plant_arm
 from rcopt.errors import InputError
 from rcopt.ilc import AnticipatoryILC, delta_samples
 from rcopt.observer import DisturbanceObserver, disturbance_observer
-from rcopt.problem import ProblemSpec
+from rcopt.problem import ProblemSpec, require_q_filter_resolved
 from rcopt.robot import RobotModel
 from rcopt.scenario import (
     TrialConditions,
@@ -369,6 +369,7 @@ def trial_setup(
     stage table, initial state). The scaled learning law uses the table
     :math:`M_n(q_r(t_k))` (Eq. 18 in [1], formulation.md §3).
     """
+    require_q_filter_resolved(spec, "rcopt.trial.trial_setup")
     n = spec.n_joints
     h = spec.simulation.sample_time_s
     T = spec.duration_s if duration_s is None else check_scalar(

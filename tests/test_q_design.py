@@ -213,3 +213,23 @@ def test_designed_filter_makes_painting_real_with_5_ms_certified_monotone(tmp_pa
     assert not before.plant_ilc.certified
     assert any(ln.strip().startswith("hint") for ln in before.summary().splitlines())
     assert after.plant_ilc.certified and all(j.verdict == "monotonic" for j in after.ilc.joints)
+
+
+def test_an_unresolved_design_cutoff_is_refused_by_the_library(tmp_path):
+    """A "design" file loaded and run without resolve_q_filter would run with no Q-filter:
+    trial_setup and certify_problem refuse it, naming the file, the key and what to call."""
+    import dataclasses
+
+    from rcopt.certificate import certify_problem
+    from rcopt.errors import InputError
+    from rcopt.problem import load_problem, problems_dir
+    from rcopt.trial import trial_setup
+
+    spec = load_problem(problems_dir() / "painting.toml")
+    spec = dataclasses.replace(spec, ilc=dataclasses.replace(
+        spec.ilc, Delta_s=0.005, q_filter_design="requested"))
+    for call in (lambda: trial_setup(spec), lambda: certify_problem(spec, scope="nominal")):
+        with pytest.raises(InputError, match=r"painting\.toml: \[ilc\]\.q_filter_cutoff_hz = "
+                           r"\"design\" is not resolved; expected spec = "
+                           r"rcopt\.q_filter\.resolve_q_filter\(spec\)"):
+            call()
