@@ -593,9 +593,9 @@ class IlcSpec:
         "The learning law: 'pd' the paper's anticipatory law (form, kp, kd, Delta_s, "
         "q_filter_cutoff_hz); 'gradient' steepest descent on the exact adjoint of the model's "
         "closed loop (step_fraction, norm_iterations, step_rule, preconditioner, "
-        "preconditioner_weight, adjoint_around); 'norm-optimal' the Amann-Owens update on "
-        "the model's linearisation around the last trial, by a Riccati sweep (weight_error, "
-        "weight_input_change, weight_input, relaxation). See docs/learning.md.",
+        "preconditioner_weight, adjoint_around, max_step); 'norm-optimal' the Amann-Owens "
+        "update on the model's linearisation around the last trial, by a Riccati sweep "
+        "(weight_error, weight_input_change, weight_input, relaxation). See docs/learning.md.",
         "pd",
         choices=LAWS,
     )
@@ -743,6 +743,18 @@ class IlcSpec:
         "'model-inverse').",
         "each-trial",
         choices=GRADIENT_ADJOINTS,
+    )
+    max_step: float | str | None = _f(
+        "positive_or_auto",
+        "(N m)^2/rad^2 or -",
+        "law = 'gradient', step_rule = 'line-search': cut each step to beta <= max_step, which "
+        "makes the plant condition provable for every step (the condition is proven for "
+        "every step in (0, max_step] at once; docs/learning.md). A number: in (N m)^2/rad^2 "
+        "per unit error along G^T e, or a step fraction (-) with preconditioner = "
+        "'model-inverse'; 'auto': the largest step the plant condition proves, found once "
+        "before the trials (a few seconds); omit: no cut (the plant condition is then not "
+        "analysed).",
+        None,
     )
 
 
@@ -1237,6 +1249,11 @@ def _parse_value(ctx: _Ctx, key: str, raw: Any, meta: dict[str, Any], unit: str)
         if kind == "int0+" and raw < 0:
             raise ctx.fail(key, raw, "a whole number >= 0")
         return int(raw)
+    if kind == "positive_or_auto":
+        if raw == "auto":
+            return raw
+        return _number(ctx, key, raw, "+", "a positive number (beta in (N m)^2/rad^2, a step "
+                       "fraction with preconditioner = 'model-inverse') or 'auto'")
     if kind == "str":
         if not isinstance(raw, str) or not raw.strip():
             raise ctx.fail(key, raw, "a non-empty string")
@@ -1539,6 +1556,14 @@ def _check_consistency(ctx: _Ctx, spec: ProblemSpec) -> None:
             spec.ilc.preconditioner,
             "'none' with step_rule = 'norm', or step_rule = 'line-search' or 'conjugate' (the "
             "step along a preconditioned direction is the exact one on the model)",
+        )
+    if spec.ilc.max_step is not None and spec.ilc.step_rule != "line-search":
+        raise ctx.fail(
+            "[ilc].max_step",
+            spec.ilc.max_step,
+            f"no max_step with step_rule = {spec.ilc.step_rule!r}, or step_rule = "
+            "'line-search' (the 'norm' step is fixed; a 'conjugate' direction carries the "
+            "previous ones, which the step bound does not cover)",
         )
     if spec.ilc.adjoint_around == "first-trial" and spec.ilc.preconditioner == "none":
         raise ctx.fail(
@@ -2092,6 +2117,9 @@ def summarize(spec: ProblemSpec) -> str:
             + (f" (R {_fmt(il.preconditioner_weight)} 1/(N m)^2)"
                if il.preconditioner != "none" else "")
             + f", adjoint around {il.adjoint_around.replace('-', ' ')}"
+            + ("" if il.max_step is None else ", each step cut to " + (
+                "the largest bound the plant condition proves (max_step = 'auto')"
+                if il.max_step == "auto" else f"beta <= {il.max_step:g}"))
         )
     lines.append(
         f"simulation  RK4, h = {h:g} s, T = {spec.duration_s:g} s, {n_samples} samples per trial"
