@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import LinAlgError, cholesky_banded, expm
+from scipy.linalg.blas import dtbmv
 from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator, eigs
 
 from rcopt._validation import check_choice, check_positive_settings, check_scalar, check_vector
@@ -502,16 +503,32 @@ def _gamma(k: int) -> float:
     return k * _UNIT_ROUNDOFF / (1.0 - k * _UNIT_ROUNDOFF)
 
 
-def _tt_band(hcol: np.ndarray, delta: int, L: int) -> tuple[np.ndarray, int, float]:
-    """``T_L T_L^T`` in LAPACK's upper band storage, ``T_L = I - S_Delta H_L``.
+@dataclass(frozen=True)
+class _TTBand:
+    """``T_L T_L^T`` in LAPACK's upper band storage, kept in three parts (see :func:`_tt_band`).
 
-    ``H_L`` keeps the Markov parameters of lags below ``L``. Every row of ``T_L`` but the held
-    rows (``t > N - delta``) is ``tau(t - k)``, cut only by ``k >= 0``, with
-    ``tau(m) = [m = 0] - h_L[m + delta - 1]``; so ``(T T^T)[j + l, j]`` is a prefix sum of the
-    lag-l autocorrelation of ``tau``. The last rows (the held ones and every row within the band
-    of them) are multiplied out explicitly. Returns the band, its width W and a bound of the
-    rounding error of each entry.
+    Columns ``[0, J)``: ``head``; ``[J, r0)``: every column is ``const``; ``[r0, N)``: ``tail``
+    (the held rows and the rows within the band of them; empty for delta < 2).
     """
+
+    head: np.ndarray
+    const: np.ndarray
+    r0: int
+    tail: np.ndarray
+    W: int
+    err: float
+
+    def fill(self, out: np.ndarray, sign: float = 1.0) -> np.ndarray:
+        """Write ``sign T T^T`` into ``out``, shape (W + 1, N) (exact: sign is +1 or -1)."""
+        J = self.head.shape[1]
+        np.multiply(self.head, sign, out=out[:, :J])
+        out[:, J : self.r0] = (sign * self.const)[:, None]
+        np.multiply(self.tail, sign, out=out[:, self.r0 :])
+        return out
+
+
+def _tt_parts(hcol: np.ndarray, delta: int, L: int) -> _TTBand:
+    """The parts of ``T_L T_L^T`` of :func:`_tt_band` (no N x W array is formed here)."""
     n = hcol.size
     d = delta
     m_lo = -(max(d, 1) - 1)
@@ -524,16 +541,27 @@ def _tt_band(hcol: np.ndarray, delta: int, L: int) -> tuple[np.ndarray, int, flo
     M = tau.size
     W = M - 1 if d < 2 else max(M - 1, L - 1 - m_lo)
     W = max(1, min(W, n - 1))
-    ab = np.zeros((W + 1, n))
+    K = min(W, M - 1)  # rows W - l, l > K, of the band are zero
+    # column j, row W - l (l <= K, j >= l): pr_l[min(j - l - m_lo, M - l - 1)]; from column
+    # J = max(K, M - 1 + m_lo) on, every entry is its prefix sum's last value pr_l[M - l - 1].
+    R = min(n, W + d) if d >= 2 else 0
+    r0 = n - R
+    J = min(n, max(K, M - 1 + m_lo))
+    Jh = min(J, r0)  # where the held rows' region starts before J, the head stops there
+    head = np.zeros((W + 1, Jh))
+    const = np.zeros(W + 1)
+    tail = np.zeros((W + 1, R))
     j_all = np.arange(n)
-    for ell in range(min(W, M - 1) + 1):
+    for ell in range(K + 1):
         pr = np.cumsum(tau[ell:] * tau[: M - ell])
-        top = np.minimum(j_all[: n - ell] - m_lo, M - ell - 1)
-        ab[W - ell, ell:] = pr[top]
+        const[W - ell] = pr[-1]
+        top = np.minimum(j_all[: max(0, Jh - ell)] - m_lo, M - ell - 1)
+        head[W - ell, ell:Jh] = pr[top]
+        if R:  # columns r0 .. N-1, as everywhere; the held rows' pairs are redone below
+            j = j_all[max(r0, ell) :]
+            tail[W - ell, j - r0] = pr[np.minimum(j - ell - m_lo, M - ell - 1)]
     err = _gamma(M + 2) * float(tau @ tau)
     if d >= 2:  # held rows: e_t - (row N-1 of H_L); redo every pair within the last R rows
-        R = min(n, W + d)
-        r0 = n - R
         c0 = max(0, r0 - M)
         rows = np.zeros((R, n - c0))
         for t in range(r0, n):
@@ -546,24 +574,39 @@ def _tt_band(hcol: np.ndarray, delta: int, L: int) -> tuple[np.ndarray, int, flo
                 rows[t - r0, t - c0] += 1.0
         G = rows @ rows.T
         for ell in range(min(W, R - 1) + 1):
-            ab[W - ell, r0 + ell :] = np.diagonal(G, -ell)
+            tail[W - ell, ell:] = np.diagonal(G, -ell)
         err = max(err, _gamma(rows.shape[1] + 2) * float(np.max(np.einsum("ij,ij->i", rows, rows))))
-    return ab, W, err
+    return _TTBand(head=head, const=const, r0=r0, tail=tail, W=W, err=err)
 
 
-def _kk_band(a: float | None, n: int, W: int) -> tuple[np.ndarray, float, float]:
-    """``K K^T`` with ``K = Q^-1 = P^-1 D`` (upper band storage of width W, ``W >= 2``).
+def _tt_band(hcol: np.ndarray, delta: int, L: int) -> tuple[np.ndarray, int, float]:
+    """``T_L T_L^T`` in LAPACK's upper band storage, ``T_L = I - S_Delta H_L``.
 
-    ``Q = D^-1 F^T F`` with ``F = (1 - a) B^-1`` (B: 1 on the diagonal, -a below), so
-    ``P^-1 = (F^T F)^-1 = B B^T / (1 - a)^2`` is tridiagonal and ``K K^T = P^-1 D^2 P^-1``
-    pentadiagonal. Returns the band, ``s_K``, a lower bound of the least singular value of K
-    (``||P|| <= ||F||^2 <= 1``, so ``sigma_min(K) >= min_i D_ii``; 1 without Q), and the norm of
-    Q bound ``sqrt(||Q||_1 ||Q||_inf)`` (Q is entrywise nonnegative).
+    ``H_L`` keeps the Markov parameters of lags below ``L``. Every row of ``T_L`` but the held
+    rows (``t > N - delta``) is ``tau(t - k)``, cut only by ``k >= 0``, with
+    ``tau(m) = [m = 0] - h_L[m + delta - 1]``; so ``(T T^T)[j + l, j]`` is a prefix sum of the
+    lag-l autocorrelation of ``tau``, the whole sum once the prefix covers ``tau``: away from
+    the start every column of the band is the same vector (written by broadcasting, not entry by
+    entry). The last rows (the held ones and every row within the band of them) are multiplied
+    out explicitly. Returns the band (Fortran order, so that LAPACK factorises it in place), its
+    width W and a bound of the rounding error of each entry.
     """
-    ab = np.zeros((W + 1, n))
+    parts = _tt_parts(hcol, delta, L)
+    ab = parts.fill(np.empty((parts.W + 1, hcol.size), order="F"))
+    return ab, parts.W, parts.err
+
+
+def _kk_diagonals(a: float | None, n: int) -> tuple[np.ndarray, float, float]:
+    """The three upper diagonals of ``K K^T``, ``K = Q^-1 = P^-1 D`` (see :func:`_kk_band`).
+
+    Returns an array of shape (3, N) laid out as the last three rows of LAPACK's upper band
+    storage (row 0: the second superdiagonal, entries from column 2; row 1: the first, from
+    column 1; row 2: the diagonal), ``s_K`` and the bound of ``||Q||_2``.
+    """
+    kk3 = np.zeros((3, n))
     if a is None:
-        ab[W] = 1.0
-        return ab, 1.0, 1.0
+        kk3[2] = 1.0
+        return kk3, 1.0, 1.0
     c = 1.0 / (1.0 - a) ** 2
     dg = np.full(n, c * (1.0 + a * a))
     dg[0] = c
@@ -577,12 +620,27 @@ def _kk_band(a: float | None, n: int, W: int) -> tuple[np.ndarray, float, float]
     main[:-1] += off * off * s2[1:]
     sup1 = dg[:-1] * off * s2[:-1] + off * dg[1:] * s2[1:]
     sup2 = off[:-1] * off[1:] * s2[1:-1]
-    ab[W] = main
-    ab[W - 1, 1:] = sup1
-    ab[W - 2, 2:] = sup2
+    kk3[2] = main
+    kk3[1, 1:] = sup1
+    kk3[0, 2:] = sup2
     row_sums = q_filter_with_pole(np.ones(n), a)
     qnorm = math.sqrt(float(np.max(s)) * float(np.max(row_sums))) * (1.0 + 1e-12)
-    return ab, float(np.min(scale)), qnorm
+    return kk3, float(np.min(scale)), qnorm
+
+
+def _kk_band(a: float | None, n: int, W: int) -> tuple[np.ndarray, float, float]:
+    """``K K^T`` with ``K = Q^-1 = P^-1 D`` (upper band storage of width W, ``W >= 2``).
+
+    ``Q = D^-1 F^T F`` with ``F = (1 - a) B^-1`` (B: 1 on the diagonal, -a below), so
+    ``P^-1 = (F^T F)^-1 = B B^T / (1 - a)^2`` is tridiagonal and ``K K^T = P^-1 D^2 P^-1``
+    pentadiagonal. Returns the band, ``s_K``, a lower bound of the least singular value of K
+    (``||P|| <= ||F||^2 <= 1``, so ``sigma_min(K) >= min_i D_ii``; 1 without Q), and the norm of
+    Q bound ``sqrt(||Q||_1 ||Q||_inf)`` (Q is entrywise nonnegative).
+    """
+    kk3, s_k, qnorm = _kk_diagonals(a, n)
+    ab = np.zeros((W + 1, n))
+    ab[W - 2 :] = kk3
+    return ab, s_k, qnorm
 
 
 def _q_scale(n: int, a: float) -> np.ndarray:
@@ -594,6 +652,47 @@ def _q_scale(n: int, a: float) -> np.ndarray:
     return lfilter(b, den, y[::-1])[::-1]
 
 
+#: Columns of the leading and trailing principal blocks whose banded Cholesky is tried before the
+#: whole band's (or three band widths, if more); used where the horizon is four blocks or longer.
+_BLOCK_COLUMNS = 2000
+
+
+def _principal_block_is_pd(
+    neg_tt: np.ndarray, tt3: np.ndarray, kk3: np.ndarray, ss: float, lo: int, hi: int
+) -> bool:
+    """Whether LAPACK's banded Cholesky of the principal block ``[lo, hi)`` of ``A`` succeeds.
+
+    ``A = ss K K^T - T_L T_L^T`` is formed for the block's columns only, exactly as for the
+    whole band (:func:`_lifted_upper_bound`); the band entries of its first columns that reach
+    above row ``lo`` are dropped. A principal submatrix of a positive definite matrix is
+    positive definite, so a failure here rejects ``ss`` without factorising the whole band.
+    """
+    W = neg_tt.shape[0] - 1
+    B = neg_tt[:, lo:hi].copy(order="F")
+    B[W - 2 :] = ss * kk3[:, lo:hi] - tt3[:, lo:hi]
+    for ell in range(1, min(W, hi - lo) + 1):
+        B[W - ell, :ell] = 0.0
+    try:
+        cholesky_banded(B, lower=False, overwrite_ab=True, check_finite=False)
+    except LinAlgError:
+        return False
+    return True
+
+
+def _abs_sums(R: np.ndarray) -> tuple[float, float]:
+    """``||R||_1`` and ``||R||_inf`` of an upper band factor (LAPACK storage, Fortran order).
+
+    Overwrites ``R`` with ``|R|`` (no N x W temporary). Column ``j`` of the storage holds
+    ``R[j - W .. j, j]``, so ``||R||_1`` is its largest column sum; the row sums are
+    ``|R| 1``, BLAS ``dtbmv`` on the band.
+    """
+    W = R.shape[0] - 1
+    np.abs(R, out=R)
+    col_max = float(R.sum(axis=0).max())
+    row_max = float(dtbmv(W, R, np.ones(R.shape[1])).max())
+    return col_max, row_max
+
+
 def _lifted_upper_bound(
     hcol: np.ndarray, delta: int, a: float | None, lower: float, settings: IlcAnalysisSettings
 ) -> tuple[float, str]:
@@ -603,12 +702,15 @@ def _lifted_upper_bound(
     sum_{k >= L} |h_k|``. For ``X_L = Q (I - S H_L) = K^-1 T_L`` (``K = Q^-1`` tridiagonal times
     diagonal), ``||X_L|| <= sigma`` iff ``sigma^2 K K^T - T_L T_L^T`` is positive
     semidefinite, a banded matrix whose Cholesky factorisation (LAPACK ``pbtrf``) is the test;
-    its rounding is bounded a posteriori. Returns (bound, how).
+    its rounding is bounded a posteriori. On long horizons a sigma is first tried on the
+    leading and the trailing principal block (``_BLOCK_COLUMNS`` columns each): where either
+    is not positive definite, neither is the whole matrix, and the whole band is not factorised
+    (the try at the Lanczos value usually fails at the last pivot). Returns (bound, how).
     """
     n = hcol.size
     absh = np.abs(hcol)
     tails = np.concatenate([np.cumsum(absh[::-1])[::-1], [0.0]])  # tails[L] = sum_{k>=L}|h_k|
-    qnorm = 1.0 if a is None else _kk_band(a, n, 2)[2]
+    kk3, s_k, qnorm = _kk_diagonals(a, n)
     snorm = math.sqrt(max(delta, 1))
     budget = min(max(0.25 * (1.0 - lower), settings.bound_min_tail), settings.bound_max_tail)
     factor = qnorm * snorm
@@ -616,11 +718,24 @@ def _lifted_upper_bound(
     L = int(ok[0]) if ok.size else n
     L = max(2, min(L, settings.bound_max_lags, n))
     tail = factor * float(tails[L]) * (1.0 + 1e-9)
-    tt, W, err_t = _tt_band(hcol, delta, L)
-    W = max(W, 2)
-    if tt.shape[0] < W + 1:
-        tt = np.vstack([np.zeros((W + 1 - tt.shape[0], n)), tt])
-    kk, s_k, _ = _kk_band(a, n, W)
+
+    parts = _tt_parts(hcol, delta, L)
+    W, err_t = max(parts.W, 2), parts.err
+    if parts.W < 2:  # a band of width 2 at least: K K^T is pentadiagonal
+        pad = np.zeros((2 - parts.W, 1))
+        parts = dataclasses.replace(
+            parts,
+            head=np.vstack([np.repeat(pad, parts.head.shape[1], 1), parts.head]),
+            const=np.concatenate([pad[:, 0], parts.const]),
+            tail=np.vstack([np.repeat(pad, parts.tail.shape[1], 1), parts.tail]),
+            W=W,
+        )
+    # -T T^T; A = sig^2 K K^T - T T^T differs from it in its last 3 rows only
+    A = parts.fill(np.empty((W + 1, n), order="F"), -1.0)
+    tt3 = -A[W - 2 :]  # the last 3 rows of T T^T (exact: negation)
+    kk_max = float(np.max(np.abs(kk3)))
+    m = max(_BLOCK_COLUMNS, 3 * (W + 1))
+    m = m if n >= 4 * m else 0
     # ||X_L|| <= ||X|| + tail: first the Lanczos value itself, then up to lower + tail and above
     first = lower * (1.0 + settings.bound_first_step)
     top = (lower + tail) * (1.0 + settings.bound_first_step)
@@ -628,21 +743,24 @@ def _lifted_upper_bound(
     trials += [trials[-1] * 1.03 ** k for k in range(1, max(0, settings.bound_attempts - 5) + 1)]
     sig = first
     for sig in trials[: settings.bound_attempts]:
-        A = sig * sig * kk - tt
-        try:
-            R = cholesky_banded(A, lower=False, check_finite=False)
-        except LinAlgError:
+        ss = sig * sig
+        if m and not (
+            _principal_block_is_pd(A, tt3, kk3, ss, n - m, n)
+            and _principal_block_is_pd(A, tt3, kk3, ss, 0, m)
+        ):
             continue
-        absR = np.abs(R)
-        col = absR.sum(axis=0)  # ||R||_1 (R upper: column j holds R[j - W .. j, j])
-        rows = np.zeros(n)
-        for r in range(W + 1):
-            rows[: n - (W - r)] += absR[r, W - r :]
-        err_r = _gamma(W + 2) * float(col.max()) * float(rows.max()) * (1.0 + 1e-9)
+        # A = sig^2 K K^T - T T^T: K K^T lives in the last 3 rows of the band
+        A[W - 2 :] = ss * kk3 - tt3
+        a_max = max(float(A.max()), -float(A.min()))
+        try:
+            R = cholesky_banded(A, lower=False, overwrite_ab=True, check_finite=False)
+        except LinAlgError:
+            parts.fill(A, -1.0)  # pbtrf overwrote the band
+            continue
+        col_max, row_max = _abs_sums(R)  # ||R||_1 (R upper: column j holds R[j - W .. j, j])
+        err_r = _gamma(W + 2) * col_max * row_max * (1.0 + 1e-9)
         err_a = (2 * W + 1) * (
-            err_t
-            + _gamma(8) * sig * sig * float(np.max(np.abs(kk)))
-            + _UNIT_ROUNDOFF * float(np.max(np.abs(A)))
+            err_t + _gamma(8) * sig * sig * kk_max + _UNIT_ROUNDOFF * a_max
         )
         e = err_r + err_a
         hi_l = math.sqrt(sig * sig + e / (s_k * s_k))
