@@ -201,6 +201,56 @@ def _fft_length(n: int) -> int:
     return best
 
 
+class _SingleThreadedBlas:
+    """Context manager: every loaded OpenBLAS on one thread inside, its count restored after.
+
+    LAPACK's banded Cholesky makes thousands of small BLAS calls on W-wide blocks; threaded,
+    each can wait a whole scheduler slice for its worker threads on a shared machine
+    (measured: ``cholesky_banded`` of the 632 x 40 000 band took 32 s at load 4 on 2 cores,
+    about 1 s single-threaded). OpenBLAS is found among the process' mapped libraries (Linux)
+    and driven through its ``*openblas_set_num_threads*`` entry (plain, ``scipy_`` prefixed,
+    ``64_`` suffixed), as threadpoolctl does; where there is none this does nothing.
+    """
+
+    _libs: list[tuple[object, object]] | None = None
+
+    @classmethod
+    def _find(cls) -> list[tuple[object, object]]:
+        if cls._libs is None:
+            import ctypes
+
+            found = []
+            try:
+                with open("/proc/self/maps", encoding="utf-8") as f:
+                    paths = {ln.split()[-1] for ln in f if "openblas" in ln.lower()}
+            except OSError:
+                paths = set()
+            for path in sorted(paths):
+                try:
+                    lib = ctypes.CDLL(path)
+                except OSError:
+                    continue
+                for pre, suf in (("", ""), ("scipy_", ""), ("scipy_", "64_"), ("", "64_")):
+                    get = getattr(lib, f"{pre}openblas_get_num_threads{suf}", None)
+                    put = getattr(lib, f"{pre}openblas_set_num_threads{suf}", None)
+                    if get is not None and put is not None:
+                        found.append((get, put))
+                        break
+            cls._libs = found
+        return cls._libs
+
+    def __enter__(self) -> _SingleThreadedBlas:
+        self._saved = []
+        for get, put in self._find():
+            self._saved.append((put, int(get())))
+            put(1)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for put, n in self._saved:
+            put(n)
+
+
 def _dot_rows(V: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``V @ w`` for a (k, N) block of Krylov vectors, in numpy's own loops.
 
@@ -705,8 +755,17 @@ def _lifted_upper_bound(
     its rounding is bounded a posteriori. On long horizons a sigma is first tried on the
     leading and the trailing principal block (``_BLOCK_COLUMNS`` columns each): where either
     is not positive definite, neither is the whole matrix, and the whole band is not factorised
-    (the try at the Lanczos value usually fails at the last pivot). Returns (bound, how).
+    (the try at the Lanczos value usually fails at the last pivot). BLAS runs on one thread
+    here (:class:`_SingleThreadedBlas`). Returns (bound, how).
     """
+    with _SingleThreadedBlas():
+        return _banded_bound(hcol, delta, a, lower, settings)
+
+
+def _banded_bound(
+    hcol: np.ndarray, delta: int, a: float | None, lower: float, settings: IlcAnalysisSettings
+) -> tuple[float, str]:
+    """:func:`_lifted_upper_bound`'s work (BLAS threads as the caller set them)."""
     n = hcol.size
     absh = np.abs(hcol)
     tails = np.concatenate([np.cumsum(absh[::-1])[::-1], [0.0]])  # tails[L] = sum_{k>=L}|h_k|
