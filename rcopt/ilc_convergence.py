@@ -568,13 +568,29 @@ class _TTBand:
     W: int
     err: float
 
-    def fill(self, out: np.ndarray, sign: float = 1.0) -> np.ndarray:
-        """Write ``sign T T^T`` into ``out``, shape (W + 1, N) (exact: sign is +1 or -1)."""
-        J = self.head.shape[1]
-        np.multiply(self.head, sign, out=out[:, :J])
-        out[:, J : self.r0] = (sign * self.const)[:, None]
-        np.multiply(self.tail, sign, out=out[:, self.r0 :])
+    def fill(
+        self, out: np.ndarray, sign: float = 1.0, lo: int = 0, rows: slice = slice(None)
+    ) -> np.ndarray:
+        """Write ``sign T T^T`` (exact: sign is +1 or -1), its band rows ``rows`` and columns
+        ``lo .. lo + out.shape[1] - 1``, into ``out``."""
+        hi = lo + out.shape[1]
+        J, r0 = self.head.shape[1], self.r0
+        a, b = lo, min(hi, J)
+        if a < b:
+            np.multiply(self.head[rows, a:b], sign, out=out[:, a - lo : b - lo])
+        a, b = max(lo, J), min(hi, r0)
+        if a < b:
+            out[:, a - lo : b - lo] = (sign * self.const[rows])[:, None]
+        a, b = max(lo, r0), hi
+        if a < b:
+            np.multiply(self.tail[rows, a - r0 : b - r0], sign, out=out[:, a - lo : b - lo])
         return out
+
+    def abs_max(self, rows: slice) -> float:
+        """``max |T T^T|`` over the band rows ``rows``."""
+        return max(
+            float(np.max(np.abs(x[rows]), initial=0.0)) for x in (self.head, self.const, self.tail)
+        )
 
 
 def _tt_parts(hcol: np.ndarray, delta: int, L: int) -> _TTBand:
@@ -707,26 +723,153 @@ def _q_scale(n: int, a: float) -> np.ndarray:
 _BLOCK_COLUMNS = 2000
 
 
-def _principal_block_is_pd(
-    neg_tt: np.ndarray, tt3: np.ndarray, kk3: np.ndarray, ss: float, lo: int, hi: int
-) -> bool:
-    """Whether LAPACK's banded Cholesky of the principal block ``[lo, hi)`` of ``A`` succeeds.
+def _a_columns(
+    parts: _TTBand, kk3: np.ndarray, ss: float, lo: int, hi: int, out: np.ndarray | None = None
+) -> np.ndarray:
+    """Columns ``[lo, hi)`` of the band of ``A = ss K K^T - T T^T`` (Fortran order).
 
-    ``A = ss K K^T - T_L T_L^T`` is formed for the block's columns only, exactly as for the
-    whole band (:func:`_lifted_upper_bound`); the band entries of its first columns that reach
-    above row ``lo`` are dropped. A principal submatrix of a positive definite matrix is
-    positive definite, so a failure here rejects ``ss`` without factorising the whole band.
+    Entry by entry the numbers of the whole band: ``-T T^T`` and, in the last three rows,
+    ``fl(ss K K^T) - T T^T``. Band entries of the first columns that reach above row ``lo``
+    are dropped (zero): the band of the principal block ``[lo, hi)``.
     """
-    W = neg_tt.shape[0] - 1
-    B = neg_tt[:, lo:hi].copy(order="F")
-    B[W - 2 :] = ss * kk3[:, lo:hi] - tt3[:, lo:hi]
+    W = parts.W
+    B = np.empty((W + 1, hi - lo), order="F") if out is None else out
+    parts.fill(B, -1.0, lo)
+    B[W - 2 :] = ss * kk3[:, lo:hi] + B[W - 2 :]  # x - y == x + (-y) exactly
     for ell in range(1, min(W, hi - lo) + 1):
-        B[W - ell, :ell] = 0.0
+        B[W - ell, :ell] = 0.0  # zero already where lo = 0 (outside the matrix)
+    return B
+
+
+def _factor(B: np.ndarray) -> np.ndarray | None:
+    """LAPACK's banded Cholesky of ``B`` in place; None where it fails (not positive definite)."""
     try:
-        cholesky_banded(B, lower=False, overwrite_ab=True, check_finite=False)
+        return cholesky_banded(B, lower=False, overwrite_ab=True, check_finite=False)
     except LinAlgError:
-        return False
-    return True
+        return None
+
+
+#: Columns after which the banded Cholesky's Schur complement has settled in the Toeplitz
+#: interior (to about 1e-13 relative: measured 3000 for the 20 Hz Q-filter, 632 lags).
+_SETTLE_COLUMNS = 3000
+#: Columns of the interior block whose one factorisation stands for all its repetitions.
+_REPEAT_COLUMNS = 2000
+#: The repeated block starts from the settled Schur complement minus this times its largest
+#: diagonal entry (on the diagonal), so that the block ends above where it started.
+_SCHUR_MARGIN = 1e-11
+
+
+def _row_sums_of_gram(R: np.ndarray) -> np.ndarray:
+    """``|R|^T (|R| 1)``: the row sums of ``|R^T| |R|`` for an upper band factor (destroys R)."""
+    W = R.shape[0] - 1
+    np.abs(R, out=R)
+    return dtbmv(W, R, dtbmv(W, R, np.ones(R.shape[1])), trans=1)
+
+
+def _set_corner(ab: np.ndarray, M: np.ndarray, c0: int, *, zero_above: bool) -> None:
+    """Write the symmetric W x W ``M`` as the principal block at column ``c0`` of band ``ab``."""
+    W = ab.shape[0] - 1
+    for ell in range(W):
+        ab[W - ell, c0 + ell : c0 + W] = np.diagonal(M, ell)
+        if zero_above and ell:
+            ab[W - ell, c0 : c0 + ell] = 0.0
+    if zero_above:
+        ab[0, c0 : c0 + W] = 0.0
+
+
+def _repeated_block_test(parts: _TTBand, kk3: np.ndarray, ss: float, m: int) -> float | None:
+    r"""Positive semidefiniteness of ``A = ss K K^T - T T^T`` from three small factorisations.
+
+    Away from both ends every column of the band of the computed ``A`` is the same vector: the
+    matrix is Toeplitz there (``T_W`` its W x W principal block). Split the horizon into a head
+    ``[0, h)``, ``k`` blocks of ``P + W`` columns that overlap their neighbours in W columns,
+    all inside the Toeplitz part, and a tail ``[c, N)``, and write
+    ``fl(A) = A_h + sum_k B_k + A_t - sum_j eps_j`` with the principal blocks of ``fl(A)``
+    whose overlaps are shared out: the block after a junction keeps ``S`` there, the one before
+    it ``fl(T_W - S)`` (``eps_j`` the rounding of that difference). Then
+
+    * ``A_h``: the Cholesky factor of the leading block ``[0, h)`` (its last W columns ``R_22``)
+      gives ``A_h = R_h'^T R_h' + (R_22^T R_22 - S) - E_h``, and ``S = fl(R_22^T R_22) - eta I``
+      makes the middle term ``>= -D`` (the rounding of the product);
+    * every ``B_k`` is the same matrix: one factorisation (``S`` at the top, ``fl(T_W - S)`` at
+      the bottom; it succeeds when the Schur complement after ``P`` columns is above ``S``,
+      which the margin ``eta`` leaves room for);
+    * ``A_t``: the factorisation of the trailing block with ``S`` at its top.
+
+    Each factorisation satisfies ``R^T R = B + E``, ``|E| <= gamma_{W+1} |R^T| |R|``
+    (Higham, Thm 10.3), so ``fl(A) >= -e I`` with ``e`` the largest row sum of
+    ``gamma_{W+2} sum_b |R_b^T| |R_b|`` over the blocks (two of them on each overlap), plus
+    ``||D||`` and ``||eps||``. Returns ``e``, or None where the interior is too short or a
+    factorisation fails (then the whole band is factorised: nothing is concluded here).
+    """
+    W = parts.W
+    n = kk3.shape[1]
+    P = max(_REPEAT_COLUMNS, W)
+    # the Toeplitz part of fl(A): T T^T's constant columns and K K^T's constant ones
+    mid = n // 2
+    same = np.all(kk3 == kk3[:, mid : mid + 1], axis=0)
+    k_lo = int(np.flatnonzero(~same[:mid])[-1]) + 1 if not same[:mid].all() else 0
+    k_hi = mid + (int(np.flatnonzero(~same[mid:])[0]) if not same[mid:].all() else n - mid)
+    t0, t1 = max(parts.head.shape[1], k_lo), min(parts.r0, k_hi)
+    h = t0 + _SETTLE_COLUMNS + W
+    s0 = h - W
+    k = (t1 - W - s0 - W) // P  # blocks; the tail keeps at least W Toeplitz columns
+    if k < 1 or s0 < t0:
+        return None
+    c = s0 + k * P
+    if h + (P + W) + (n - c) > 0.6 * n:
+        return None
+    # the head: the leading block, and the Schur complement of its first h - W columns
+    Rh = _factor(_a_columns(parts, kk3, ss, 0, h))
+    if Rh is None:
+        return None
+    R22 = np.zeros((W, W))
+    for ell in range(W):
+        R22[np.arange(W - ell), np.arange(ell, W)] = Rh[W - ell, h - W + ell :]
+    G = R22.T @ R22
+    absR22 = np.abs(R22)
+    d_norm = _gamma(W + 2) * float(np.max(absR22.T @ (absR22 @ np.ones(W)))) * (1.0 + 1e-9)
+    g_max = float(np.max(np.diag(G)))
+    eta = _SCHUR_MARGIN * g_max
+    S = G.copy()
+    S[np.diag_indices(W)] -= eta
+    # R_22^T R_22 - S = (R_22^T R_22 - fl(G)) + (fl(G) - S) >= (-d_norm + eta - 2 u g_max) I:
+    # the margin covers the product's rounding (else the rest is added to the bound)
+    d_extra = max(0.0, d_norm - (eta - 2.0 * _UNIT_ROUNDOFF * g_max))
+    # T_W and the bottom corner fl(T_W - S)
+    colA = parts.fill(np.empty((W + 1, 1), order="F"), -1.0, t0)[:, 0]  # a whole column
+    colA[W - 2 :] = ss * kk3[:, t0] + colA[W - 2 :]
+    TW = np.zeros((W, W))
+    for ell in range(W):
+        TW[np.arange(W - ell), np.arange(ell, W)] = colA[W - ell]
+    TW = TW + np.triu(TW, 1).T
+    C = TW - S
+    eps_norm = _UNIT_ROUNDOFF * (1.0 + 1e-9) * float(np.max(np.abs(C).sum(axis=1))) * 2.0
+    # one interior block: columns s0 .. s0 + P + W - 1 of fl(A), S at the top, C at the bottom
+    B = _a_columns(parts, kk3, ss, s0, s0 + P + W)
+    _set_corner(B, S, 0, zero_above=True)
+    _set_corner(B, C, P, zero_above=False)
+    RB = _factor(B)
+    if RB is None:
+        return None
+    # the tail: columns c .. N-1 of fl(A), S at the top
+    Tb = _a_columns(parts, kk3, ss, c, n)
+    _set_corner(Tb, S, 0, zero_above=True)
+    Rt = _factor(Tb)
+    if Rt is None:
+        return None
+    vh = _row_sums_of_gram(Rh)
+    vb = _row_sums_of_gram(RB)
+    vt = _row_sums_of_gram(Rt)
+    worst = max(
+        float(vh[: h - W].max()),
+        float((vh[h - W :] + vb[:W]).max()),  # head / first block
+        float(vb[W:P].max()),
+        float((vb[P:] + vb[:W]).max()) if k >= 2 else 0.0,  # block / block
+        float((vb[P:] + vt[:W]).max()),  # last block / tail
+        float(vt[W:].max(initial=0.0)),
+    )
+    return _gamma(W + 2) * worst * (1.0 + 1e-9) + d_extra + eps_norm
 
 
 def _abs_sums(R: np.ndarray) -> tuple[float, float]:
@@ -789,12 +932,12 @@ def _banded_bound(
             tail=np.vstack([np.repeat(pad, parts.tail.shape[1], 1), parts.tail]),
             W=W,
         )
-    # -T T^T; A = sig^2 K K^T - T T^T differs from it in its last 3 rows only
-    A = parts.fill(np.empty((W + 1, n), order="F"), -1.0)
-    tt3 = -A[W - 2 :]  # the last 3 rows of T T^T (exact: negation)
     kk_max = float(np.max(np.abs(kk3)))
+    tt_max = parts.abs_max(slice(0, W - 2))  # rows of A without K K^T: max |A| there
+    tt3 = parts.fill(np.empty((3, n)), 1.0, 0, slice(W - 2, None))
     m = max(_BLOCK_COLUMNS, 3 * (W + 1))
     m = m if n >= 4 * m else 0
+    A: np.ndarray | None = None
     # ||X_L|| <= ||X|| + tail: first the Lanczos value itself, then up to lower + tail and above
     first = lower * (1.0 + settings.bound_first_step)
     top = (lower + tail) * (1.0 + settings.bound_first_step)
@@ -803,24 +946,33 @@ def _banded_bound(
     sig = first
     for sig in trials[: settings.bound_attempts]:
         ss = sig * sig
-        if m and not (
-            _principal_block_is_pd(A, tt3, kk3, ss, n - m, n)
-            and _principal_block_is_pd(A, tt3, kk3, ss, 0, m)
+        # a principal block that is not positive definite rejects sig (so would the whole band)
+        if m and (
+            _factor(_a_columns(parts, kk3, ss, n - m, n)) is None
+            or _factor(_a_columns(parts, kk3, ss, 0, m)) is None
         ):
             continue
-        # A = sig^2 K K^T - T T^T: K K^T lives in the last 3 rows of the band
-        A[W - 2 :] = ss * kk3 - tt3
-        a_max = max(float(A.max()), -float(A.min()))
-        try:
-            R = cholesky_banded(A, lower=False, overwrite_ab=True, check_finite=False)
-        except LinAlgError:
-            parts.fill(A, -1.0)  # pbtrf overwrote the band
-            continue
-        col_max, row_max = _abs_sums(R)  # ||R||_1 (R upper: column j holds R[j - W .. j, j])
-        err_r = _gamma(W + 2) * col_max * row_max * (1.0 + 1e-9)
+        # max |A| (rounding of forming A): the rows without K K^T are -T T^T
+        a_max = max(tt_max, float(np.max(np.abs(ss * kk3 - tt3))))
         err_a = (2 * W + 1) * (
             err_t + _gamma(8) * sig * sig * kk_max + _UNIT_ROUNDOFF * a_max
         )
+        if m:
+            err_c = _repeated_block_test(parts, kk3, ss, m)
+            if err_c is not None:  # positive semidefinite up to err_c: proven
+                e = err_c + err_a
+                hi_l = math.sqrt(sig * sig + e / (s_k * s_k))
+                return hi_l + tail, (
+                    f"banded Cholesky, repeated interior block (lags < {L}, band {W}; "
+                    f"tail {tail:.1e}, rounding {e / (s_k * s_k):.1e})"
+                )
+        if A is None:
+            A = np.empty((W + 1, n), order="F")
+        R = _factor(_a_columns(parts, kk3, ss, 0, n, out=A))  # in place
+        if R is None:
+            continue
+        col_max, row_max = _abs_sums(R)  # ||R||_1 (R upper: column j holds R[j - W .. j, j])
+        err_r = _gamma(W + 2) * col_max * row_max * (1.0 + 1e-9)
         e = err_r + err_a
         hi_l = math.sqrt(sig * sig + e / (s_k * s_k))
         return hi_l + tail, (
