@@ -7,10 +7,11 @@ N = 40 000 samples (a 40 s trial at 1 kHz), Delta = 1 ms and 5 ms, without and w
 20 Hz Q-filter. Each implementation runs in its own interpreter (``PYTHONPATH`` set to its
 tree), imports and a small warm-up call (which loads ``scipy.signal`` for the Q-filter) are
 not timed; wall and CPU time (``time.process_time``) of every call are recorded, with the
-numbers (norm, rho, verdict) so that two implementations can be compared.
+numbers (norm, rho, the proven upper bound of the norm, verdict) so that two implementations
+can be compared.
 
-With ``--old DIR`` (a copy of another rcopt tree, e.g. ``git archive main rcopt | tar -x -C
-/tmp/rcopt_old``) the old and the new code alternate, ``--repeat`` times each, in one run, so
+With ``--old DIR`` (another rcopt tree, e.g. ``git worktree add --detach /tmp/rcopt_old
+main``) the old and the new code alternate, ``--repeat`` times each, in one run, so
 that their ratio is measured under the same load.
 
 Usage::
@@ -69,6 +70,8 @@ def worker(n: int) -> dict:
             "norm_method": j.norm_method,
             "rho": j.rho,
             "rho_method": j.rho_method,
+            "norm_upper_bound": j.norm_upper_bound,
+            "norm_bound_method": j.norm_bound_method,
             "verdict": r.verdict,
         })
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -120,6 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             row[f"{name}_norm"] = cases[0]["norm"]
             row[f"{name}_rho"] = cases[0]["rho"]
             row[f"{name}_rho_method"] = cases[0]["rho_method"]
+            row[f"{name}_upper"] = cases[0].get("norm_upper_bound")
             row[f"{name}_verdict"] = cases[0]["verdict"]
         if "old" in trees:
             pairs = [
@@ -130,6 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             row["old_over_new_cpu"] = round(row["old_cpu_s"] / row["new_cpu_s"], 1)
             row["norm_rel_diff"] = _rel(row["new_norm"], row["old_norm"])
             row["rho_rel_diff"] = _rel(row["new_rho"], row["old_rho"])
+            row["upper_rel_diff"] = _rel(row["new_upper"], row["old_upper"])
         summary.append(row)
     print(json.dumps({
         "summary": summary,

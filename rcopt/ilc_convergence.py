@@ -757,6 +757,8 @@ _REPEAT_COLUMNS = 2000
 #: The repeated block starts from the settled Schur complement minus this times its largest
 #: diagonal entry (on the diagonal), so that the block ends above where it started.
 _SCHUR_MARGIN = 1e-11
+#: The three factorisations are tried where their columns are at most this share of N.
+_REPEAT_MAX_SHARE = 0.6
 
 
 def _row_sums_of_gram(R: np.ndarray) -> np.ndarray:
@@ -817,7 +819,7 @@ def _repeated_block_test(parts: _TTBand, kk3: np.ndarray, ss: float, m: int) -> 
     if k < 1 or s0 < t0:
         return None
     c = s0 + k * P
-    if h + (P + W) + (n - c) > 0.6 * n:
+    if h + (P + W) + (n - c) > _REPEAT_MAX_SHARE * n:
         return None
     # the head: the leading block, and the Schur complement of its first h - W columns
     Rh = _factor(_a_columns(parts, kk3, ss, 0, h))

@@ -308,3 +308,100 @@ def test_q_filtered_verdict_rests_on_the_upper_bound(monkeypatch):
     assert j.norm == pytest.approx(ok.norm) and j.norm < 1.0
     assert j.verdict != "monotonic" and j.rho is not None
     assert "not certified" in j.reason and "1.0200 (upper bound)" in j.reason
+
+
+def _old_a_band(hcol, delta, a, L, ss):
+    """The band of A = ss K K^T - T T^T as the bound formed it before (whole-array numpy)."""
+    tt, W, _ = ic._tt_band(hcol, delta, L)
+    W2 = max(W, 2)
+    kk, _, _ = ic._kk_band(a, hcol.size, W2)
+    return ss * kk - np.asarray(tt), W2
+
+
+@pytest.mark.parametrize(("delta", "fc"), [(1, 20.0), (5, 20.0), (3, None)])
+def test_band_columns_and_blocks_are_the_whole_band_entry_by_entry(delta, fc):
+    """_a_columns gives the numbers of ss K K^T - T T^T bit for bit, and a block is the band
+    of the principal submatrix (entries reaching above its first row dropped)."""
+    h, n = 1e-3, 3000
+    ge, gv = ic.ilc_markov_parameters(100, 20, h, n)
+    hcol = 100 * ge + 20 * gv
+    a = None if fc is None else q_filter_pole(fc, h)
+    L, ss = 400, 0.85**2
+    A_old, W = _old_a_band(hcol, delta, a, L, ss)
+    parts = ic._tt_parts(hcol, delta, L)
+    kk3, _, _ = ic._kk_diagonals(a, n)
+    np.testing.assert_array_equal(ic._a_columns(parts, kk3, ss, 0, n), A_old)
+    lo, hi = 1234, 2345
+    blk = ic._a_columns(parts, kk3, ss, lo, hi)
+    dense = np.zeros((hi - lo, hi - lo))
+    for ell in range(W + 1):
+        dense[np.arange(hi - lo - ell), np.arange(ell, hi - lo)] = blk[W - ell, ell:]
+    ref = np.zeros_like(dense)
+    for ell in range(W + 1):  # the principal submatrix from the whole band
+        ref[np.arange(hi - lo - ell), np.arange(ell, hi - lo)] = A_old[W - ell, lo + ell : hi]
+    np.testing.assert_array_equal(dense, ref)
+
+
+def test_abs_sums_are_the_one_and_infinity_norms_of_the_factor():
+    rng = np.random.default_rng(RNG_SEED)
+    W, n = 7, 50
+    R = np.asfortranarray(rng.standard_normal((W + 1, n)))
+    for ell in range(1, W + 1):
+        R[W - ell, :ell] = 0.0
+    dense = np.zeros((n, n))
+    for ell in range(W + 1):
+        dense[np.arange(n - ell), np.arange(ell, n)] = R[W - ell, ell:]
+    col, row = ic._abs_sums(R.copy(order="F"))
+    assert col == np.abs(dense).sum(axis=0).max()
+    assert row == pytest.approx(np.abs(dense).sum(axis=1).max(), rel=1e-14)
+    v = ic._row_sums_of_gram(R.copy(order="F"))
+    np.testing.assert_allclose(v, (np.abs(dense).T @ np.abs(dense)).sum(axis=1), rtol=1e-13)
+
+
+def test_early_rejection_on_principal_blocks_gives_the_whole_band_bound(monkeypatch):
+    """The try at the Lanczos value fails; the leading/trailing blocks reject it without the
+    whole band's factorisation, and the bound is bit for bit the one without the blocks."""
+    h, n = 1e-3, 8000
+    ge, gv = ic.ilc_markov_parameters(100, 20, h, n)
+    hcol = 100 * ge + 20 * gv
+    a = q_filter_pole(20.0, h)
+    lower = 0.8593554871
+    calls = []
+    factor = ic._factor
+
+    def counted(B):
+        calls.append(B.shape[1])
+        return factor(B)
+
+    monkeypatch.setattr(ic, "_factor", counted)
+    hi, how = ic._lifted_upper_bound(hcol, 1, a, lower, ic.IlcAnalysisSettings())
+    assert calls.count(n) == 1 and calls[:2] == [2000, 2000], calls  # sigma_1: blocks only
+    calls.clear()
+    monkeypatch.setattr(ic, "_BLOCK_COLUMNS", 10**9)  # no blocks: the whole band every time
+    hi_full, how_full = ic._lifted_upper_bound(hcol, 1, a, lower, ic.IlcAnalysisSettings())
+    assert calls == [n, n]  # sigma_1 fails on the whole band, sigma_2 succeeds
+    assert (hi, how) == (hi_full, how_full)
+
+
+@pytest.mark.parametrize("delta", [1, 5])
+def test_repeated_interior_block_bound_is_close_to_the_whole_band_one(monkeypatch, delta):
+    """At N = 16 000 (20 Hz Q-filter) the bound comes from three small factorisations (head,
+    one repeated interior block, tail); it is above the Lanczos value and the whole band's
+    proven bound, and within 1e-6 of the latter (the Cholesky rounding term counted twice on
+    the overlaps); below the norm the three-block test proves nothing."""
+    h, n = 1e-3, 16000
+    ge, gv = ic.ilc_markov_parameters(100, 20, h, n)
+    hcol = 100 * ge + 20 * gv
+    a = q_filter_pole(20.0, h)
+    lower, _, _ = ic._lanczos_norm(ic._Lifted(hcol, delta, a), seed=0, tol=1e-7, max_steps=300)
+    cfg = ic.IlcAnalysisSettings()
+    hi, how = ic._lifted_upper_bound(hcol, delta, a, lower, cfg)
+    assert "repeated interior block" in how, how
+    monkeypatch.setattr(ic, "_repeated_block_test", lambda *a, **k: None)
+    hi_full, how_full = ic._lifted_upper_bound(hcol, delta, a, lower, cfg)
+    assert "repeated" not in how_full
+    assert lower <= hi_full <= hi <= hi_full * (1 + 1e-6), (how, how_full)
+    monkeypatch.undo()
+    parts = ic._tt_parts(hcol, delta, 632)
+    kk3, _, _ = ic._kk_diagonals(a, n)
+    assert ic._repeated_block_test(parts, kk3, (0.97 * lower) ** 2, 2000) is None
