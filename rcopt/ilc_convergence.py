@@ -266,6 +266,33 @@ def _combine_rows(V: np.ndarray, c: np.ndarray) -> np.ndarray:
     return np.einsum("i,ij->j", c, V)
 
 
+#: Bytes of Krylov basis columns a fused Gram-Schmidt pass keeps in cache at a time.
+_GS_CHUNK_BYTES = 1 << 19
+
+
+def _cgs2(V: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Classical Gram-Schmidt twice: ``w <- (I - V^T V)^2 w`` in place; returns ``c1 + c2``.
+
+    ``c1 = V w``, ``w1 = w - V^T c1``, ``c2 = V w1``, ``w2 = w1 - V^T c2``: the same two
+    projections as before, but the second product ``V w1`` is taken column chunk by column
+    chunk right after ``w1`` is formed there, while that chunk of V is in cache, so V (64 MB
+    for 200 vectors of 40 000) is read from memory three times, not four. Matrix-vector
+    products by BLAS: call inside :class:`_SingleThreadedBlas` (threaded, each call can wait
+    for its worker threads on a shared machine).
+    """
+    k, n = V.shape
+    c1 = V @ w
+    c2 = np.zeros(k)
+    step = max(256, _GS_CHUNK_BYTES // (8 * k))
+    for j0 in range(0, n, step):
+        blk = V[:, j0 : j0 + step]
+        wj = w[j0 : j0 + step]
+        wj -= c1 @ blk
+        c2 += blk @ wj
+    w -= c2 @ V
+    return c1 + c2
+
+
 def _norm(w: np.ndarray) -> float:
     """Euclidean norm without a (threaded) BLAS call (see :func:`_dot_rows`)."""
     return math.sqrt(float(np.einsum("i,i->", w, w)))
@@ -1000,6 +1027,14 @@ def _lanczos_norm(
     symbol peaks), plus a little noise; for a Toeplitz matrix that is close to the top singular
     vector, so far fewer steps are needed.
     """
+    with _SingleThreadedBlas():
+        return _lanczos_steps(op, seed=seed, omega_h=omega_h, tol=tol, max_steps=max_steps)
+
+
+def _lanczos_steps(
+    op: _Lifted, *, seed: int, omega_h: float | None, tol: float, max_steps: int
+) -> tuple[float, int, float]:
+    """:func:`_lanczos_norm`'s iteration (BLAS threads as the caller set them)."""
     n = op.n
     rng = np.random.default_rng(seed)
     m_max = min(n, max_steps)
@@ -1018,8 +1053,7 @@ def _lanczos_norm(
     for k in range(m_max):
         w = op.rmatvec(op.matvec(V[k]))
         a = float(np.einsum("i,i->", V[k], w))
-        for _ in range(2):  # full reorthogonalisation, twice is enough
-            w -= _combine_rows(V[: k + 1], _dot_rows(V[: k + 1], w))
+        _cgs2(V[: k + 1], w)  # full reorthogonalisation, twice is enough
         b = _norm(w)
         alpha.append(a)
         beta.append(b)
@@ -1037,7 +1071,13 @@ def _lanczos_norm(
 
 
 def _arnoldi_rho(op: _Lifted, *, seed: int, steps: int) -> float:
-    """Largest |Ritz value| of an Arnoldi process: an estimate of rho, not a bound."""
+    """Largest |Ritz value| of an Arnoldi process: an estimate of rho, not a bound.
+
+    Gram-Schmidt in numpy's own loops, twice, as always: the estimate of an unconverged
+    Arnoldi process on this non-normal matrix moves with the rounding of the projections (a
+    fused three-pass version with BLAS was 1.6 times faster at N = 40 000 but moved it by
+    1.1e-3 at N = 300 with a 150 Hz Q-filter, 5e-8 at N = 1000, Delta = 2 ms), so it is kept.
+    """
     n = op.n
     m = min(n, steps)
     rng = np.random.default_rng(seed)
