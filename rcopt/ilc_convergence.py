@@ -927,8 +927,10 @@ def _lifted_upper_bound(
     its rounding is bounded a posteriori. On long horizons a sigma is first tried on the
     leading and the trailing principal block (``_BLOCK_COLUMNS`` columns each): where either
     is not positive definite, neither is the whole matrix, and the whole band is not factorised
-    (the try at the Lanczos value usually fails at the last pivot). BLAS runs on one thread
-    here (:class:`_SingleThreadedBlas`). Returns (bound, how).
+    (the try at the Lanczos value usually fails at the last pivot); a sigma that passes is
+    then proven by three small factorisations where the Toeplitz interior has settled
+    (:func:`_repeated_block_test`), else by the whole band's. BLAS runs on one thread here
+    (:class:`_SingleThreadedBlas`). Returns (bound, how).
     """
     with _SingleThreadedBlas():
         return _banded_bound(hcol, delta, a, lower, settings)

@@ -405,3 +405,16 @@ def test_repeated_interior_block_bound_is_close_to_the_whole_band_one(monkeypatc
     parts = ic._tt_parts(hcol, delta, 632)
     kk3, _, _ = ic._kk_diagonals(a, n)
     assert ic._repeated_block_test(parts, kk3, (0.97 * lower) ** 2, 2000) is None
+
+
+def test_single_threaded_blas_sets_one_thread_and_restores_the_count():
+    libs = ic._SingleThreadedBlas._find()
+    if not libs:
+        pytest.skip("no OpenBLAS among the loaded libraries")
+    before = [int(get()) for get, _ in libs]
+    with ic._SingleThreadedBlas():
+        assert [int(get()) for get, _ in libs] == [1] * len(libs)
+        with ic._SingleThreadedBlas():  # nested: still one, and one again after
+            pass
+        assert [int(get()) for get, _ in libs] == [1] * len(libs)
+    assert [int(get()) for get, _ in libs] == before
