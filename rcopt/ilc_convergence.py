@@ -777,7 +777,8 @@ def _factor(B: np.ndarray) -> np.ndarray | None:
 
 
 #: Columns after which the banded Cholesky's Schur complement has settled in the Toeplitz
-#: interior (to about 1e-13 relative: measured 3000 for the 20 Hz Q-filter, 632 lags).
+#: interior (measured for the painting gains, 20 Hz Q-filter, 632 lags: successive factor
+#: columns differ by about 1e-13 of entries of about 100 from column 3000 on).
 _SETTLE_COLUMNS = 3000
 #: Columns of the interior block whose one factorisation stands for all its repetitions.
 _REPEAT_COLUMNS = 2000
