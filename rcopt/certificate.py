@@ -504,6 +504,12 @@ class StabilityReport:
         if self.plant_ilc is not None:
             pi = self.plant_ilc
             lines.append(f"  {'ILC, mismatched sampled loop':<30} {pi.verdict}: {pi.reason}")
+        if self.law is None and not (all(j.verdict == "monotonic" for j in ilc.joints) and (
+                self.plant_ilc is None or self.plant_ilc.certified)):
+            from rcopt.learning.q_design import q_filter_hint  # the PD law: what to set
+
+            hint = q_filter_hint(ilc, monotone=False)
+            lines += [f"  {'hint':<30} {hint}"] if hint else []
         if self.robustness is not None:
             rb = self.robustness
             lines.append(
@@ -1045,6 +1051,9 @@ def certify_problem(
     >>> dict(certify_problem(spec).coverage)["gain LMI"]
     'plant of the file (bounded friction, disturbance, base motion and model error)'
     """
+    from rcopt.problem import require_q_filter_resolved
+
+    require_q_filter_resolved(spec, "rcopt.certificate.certify_problem")
     if scope not in SCOPES:
         raise InputError(f"scope = {scope!r}; expected one of {', '.join(map(repr, SCOPES))}.")
     if scope == "set" and spec.uncertainty is None:
