@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import LinAlgError, cholesky_banded, expm
+from scipy.linalg.blas import dtbmv
 from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator, eigs
 
 from rcopt._validation import check_choice, check_positive_settings, check_scalar, check_vector
@@ -200,6 +201,56 @@ def _fft_length(n: int) -> int:
     return best
 
 
+class _SingleThreadedBlas:
+    """Context manager: every loaded OpenBLAS on one thread inside, its count restored after.
+
+    LAPACK's banded Cholesky makes thousands of small BLAS calls on W-wide blocks; threaded,
+    each can wait a whole scheduler slice for its worker threads on a shared machine
+    (measured: ``cholesky_banded`` of the 632 x 40 000 band took 32 s at load 4 on 2 cores,
+    about 1 s single-threaded). OpenBLAS is found among the process' mapped libraries (Linux)
+    and driven through its ``*openblas_set_num_threads*`` entry (plain, ``scipy_`` prefixed,
+    ``64_`` suffixed), as threadpoolctl does; where there is none this does nothing.
+    """
+
+    _libs: list[tuple[object, object]] | None = None
+
+    @classmethod
+    def _find(cls) -> list[tuple[object, object]]:
+        if cls._libs is None:
+            import ctypes
+
+            found = []
+            try:
+                with open("/proc/self/maps", encoding="utf-8") as f:
+                    paths = {ln.split()[-1] for ln in f if "openblas" in ln.lower()}
+            except OSError:
+                paths = set()
+            for path in sorted(paths):
+                try:
+                    lib = ctypes.CDLL(path)
+                except OSError:
+                    continue
+                for pre, suf in (("", ""), ("scipy_", ""), ("scipy_", "64_"), ("", "64_")):
+                    get = getattr(lib, f"{pre}openblas_get_num_threads{suf}", None)
+                    put = getattr(lib, f"{pre}openblas_set_num_threads{suf}", None)
+                    if get is not None and put is not None:
+                        found.append((get, put))
+                        break
+            cls._libs = found
+        return cls._libs
+
+    def __enter__(self) -> _SingleThreadedBlas:
+        self._saved = []
+        for get, put in self._find():
+            self._saved.append((put, int(get())))
+            put(1)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for put, n in self._saved:
+            put(n)
+
+
 def _dot_rows(V: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``V @ w`` for a (k, N) block of Krylov vectors, in numpy's own loops.
 
@@ -213,6 +264,33 @@ def _dot_rows(V: np.ndarray, w: np.ndarray) -> np.ndarray:
 def _combine_rows(V: np.ndarray, c: np.ndarray) -> np.ndarray:
     """``V^T c = sum_i c_i V[i]``, in numpy's own loops (see :func:`_dot_rows`)."""
     return np.einsum("i,ij->j", c, V)
+
+
+#: Bytes of Krylov basis columns a fused Gram-Schmidt pass keeps in cache at a time.
+_GS_CHUNK_BYTES = 1 << 19
+
+
+def _cgs2(V: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Classical Gram-Schmidt twice: ``w <- (I - V^T V)^2 w`` in place; returns ``c1 + c2``.
+
+    ``c1 = V w``, ``w1 = w - V^T c1``, ``c2 = V w1``, ``w2 = w1 - V^T c2``: the same two
+    projections as before, but the second product ``V w1`` is taken column chunk by column
+    chunk right after ``w1`` is formed there, while that chunk of V is in cache, so V (64 MB
+    for 200 vectors of 40 000) is read from memory three times, not four. Matrix-vector
+    products by BLAS: call inside :class:`_SingleThreadedBlas` (threaded, each call can wait
+    for its worker threads on a shared machine).
+    """
+    k, n = V.shape
+    c1 = V @ w
+    c2 = np.zeros(k)
+    step = max(256, _GS_CHUNK_BYTES // (8 * k))
+    for j0 in range(0, n, step):
+        blk = V[:, j0 : j0 + step]
+        wj = w[j0 : j0 + step]
+        wj -= c1 @ blk
+        c2 += blk @ wj
+    w -= c2 @ V
+    return c1 + c2
 
 
 def _norm(w: np.ndarray) -> float:
@@ -502,16 +580,48 @@ def _gamma(k: int) -> float:
     return k * _UNIT_ROUNDOFF / (1.0 - k * _UNIT_ROUNDOFF)
 
 
-def _tt_band(hcol: np.ndarray, delta: int, L: int) -> tuple[np.ndarray, int, float]:
-    """``T_L T_L^T`` in LAPACK's upper band storage, ``T_L = I - S_Delta H_L``.
+@dataclass(frozen=True)
+class _TTBand:
+    """``T_L T_L^T`` in LAPACK's upper band storage, kept in three parts (see :func:`_tt_band`).
 
-    ``H_L`` keeps the Markov parameters of lags below ``L``. Every row of ``T_L`` but the held
-    rows (``t > N - delta``) is ``tau(t - k)``, cut only by ``k >= 0``, with
-    ``tau(m) = [m = 0] - h_L[m + delta - 1]``; so ``(T T^T)[j + l, j]`` is a prefix sum of the
-    lag-l autocorrelation of ``tau``. The last rows (the held ones and every row within the band
-    of them) are multiplied out explicitly. Returns the band, its width W and a bound of the
-    rounding error of each entry.
+    Columns ``[0, J)``: ``head``; ``[J, r0)``: every column is ``const``; ``[r0, N)``: ``tail``
+    (the held rows and the rows within the band of them; empty for delta < 2).
     """
+
+    head: np.ndarray
+    const: np.ndarray
+    r0: int
+    tail: np.ndarray
+    W: int
+    err: float
+
+    def fill(
+        self, out: np.ndarray, sign: float = 1.0, lo: int = 0, rows: slice = slice(None)
+    ) -> np.ndarray:
+        """Write ``sign T T^T`` (exact: sign is +1 or -1), its band rows ``rows`` and columns
+        ``lo .. lo + out.shape[1] - 1``, into ``out``."""
+        hi = lo + out.shape[1]
+        J, r0 = self.head.shape[1], self.r0
+        a, b = lo, min(hi, J)
+        if a < b:
+            np.multiply(self.head[rows, a:b], sign, out=out[:, a - lo : b - lo])
+        a, b = max(lo, J), min(hi, r0)
+        if a < b:
+            out[:, a - lo : b - lo] = (sign * self.const[rows])[:, None]
+        a, b = max(lo, r0), hi
+        if a < b:
+            np.multiply(self.tail[rows, a - r0 : b - r0], sign, out=out[:, a - lo : b - lo])
+        return out
+
+    def abs_max(self, rows: slice) -> float:
+        """``max |T T^T|`` over the band rows ``rows``."""
+        return max(
+            float(np.max(np.abs(x[rows]), initial=0.0)) for x in (self.head, self.const, self.tail)
+        )
+
+
+def _tt_parts(hcol: np.ndarray, delta: int, L: int) -> _TTBand:
+    """The parts of ``T_L T_L^T`` of :func:`_tt_band` (no N x W array is formed here)."""
     n = hcol.size
     d = delta
     m_lo = -(max(d, 1) - 1)
@@ -524,16 +634,27 @@ def _tt_band(hcol: np.ndarray, delta: int, L: int) -> tuple[np.ndarray, int, flo
     M = tau.size
     W = M - 1 if d < 2 else max(M - 1, L - 1 - m_lo)
     W = max(1, min(W, n - 1))
-    ab = np.zeros((W + 1, n))
+    K = min(W, M - 1)  # rows W - l, l > K, of the band are zero
+    # column j, row W - l (l <= K, j >= l): pr_l[min(j - l - m_lo, M - l - 1)]; from column
+    # J = max(K, M - 1 + m_lo) on, every entry is its prefix sum's last value pr_l[M - l - 1].
+    R = min(n, W + d) if d >= 2 else 0
+    r0 = n - R
+    J = min(n, max(K, M - 1 + m_lo))
+    Jh = min(J, r0)  # where the held rows' region starts before J, the head stops there
+    head = np.zeros((W + 1, Jh))
+    const = np.zeros(W + 1)
+    tail = np.zeros((W + 1, R))
     j_all = np.arange(n)
-    for ell in range(min(W, M - 1) + 1):
+    for ell in range(K + 1):
         pr = np.cumsum(tau[ell:] * tau[: M - ell])
-        top = np.minimum(j_all[: n - ell] - m_lo, M - ell - 1)
-        ab[W - ell, ell:] = pr[top]
+        const[W - ell] = pr[-1]
+        top = np.minimum(j_all[: max(0, Jh - ell)] - m_lo, M - ell - 1)
+        head[W - ell, ell:Jh] = pr[top]
+        if R:  # columns r0 .. N-1, as everywhere; the held rows' pairs are redone below
+            j = j_all[max(r0, ell) :]
+            tail[W - ell, j - r0] = pr[np.minimum(j - ell - m_lo, M - ell - 1)]
     err = _gamma(M + 2) * float(tau @ tau)
     if d >= 2:  # held rows: e_t - (row N-1 of H_L); redo every pair within the last R rows
-        R = min(n, W + d)
-        r0 = n - R
         c0 = max(0, r0 - M)
         rows = np.zeros((R, n - c0))
         for t in range(r0, n):
@@ -546,24 +667,39 @@ def _tt_band(hcol: np.ndarray, delta: int, L: int) -> tuple[np.ndarray, int, flo
                 rows[t - r0, t - c0] += 1.0
         G = rows @ rows.T
         for ell in range(min(W, R - 1) + 1):
-            ab[W - ell, r0 + ell :] = np.diagonal(G, -ell)
+            tail[W - ell, ell:] = np.diagonal(G, -ell)
         err = max(err, _gamma(rows.shape[1] + 2) * float(np.max(np.einsum("ij,ij->i", rows, rows))))
-    return ab, W, err
+    return _TTBand(head=head, const=const, r0=r0, tail=tail, W=W, err=err)
 
 
-def _kk_band(a: float | None, n: int, W: int) -> tuple[np.ndarray, float, float]:
-    """``K K^T`` with ``K = Q^-1 = P^-1 D`` (upper band storage of width W, ``W >= 2``).
+def _tt_band(hcol: np.ndarray, delta: int, L: int) -> tuple[np.ndarray, int, float]:
+    """``T_L T_L^T`` in LAPACK's upper band storage, ``T_L = I - S_Delta H_L``.
 
-    ``Q = D^-1 F^T F`` with ``F = (1 - a) B^-1`` (B: 1 on the diagonal, -a below), so
-    ``P^-1 = (F^T F)^-1 = B B^T / (1 - a)^2`` is tridiagonal and ``K K^T = P^-1 D^2 P^-1``
-    pentadiagonal. Returns the band, ``s_K``, a lower bound of the least singular value of K
-    (``||P|| <= ||F||^2 <= 1``, so ``sigma_min(K) >= min_i D_ii``; 1 without Q), and the norm of
-    Q bound ``sqrt(||Q||_1 ||Q||_inf)`` (Q is entrywise nonnegative).
+    ``H_L`` keeps the Markov parameters of lags below ``L``. Every row of ``T_L`` but the held
+    rows (``t > N - delta``) is ``tau(t - k)``, cut only by ``k >= 0``, with
+    ``tau(m) = [m = 0] - h_L[m + delta - 1]``; so ``(T T^T)[j + l, j]`` is a prefix sum of the
+    lag-l autocorrelation of ``tau``, the whole sum once the prefix covers ``tau``: away from
+    the start every column of the band is the same vector (written by broadcasting, not entry by
+    entry). The last rows (the held ones and every row within the band of them) are multiplied
+    out explicitly. Returns the band (Fortran order, so that LAPACK factorises it in place), its
+    width W and a bound of the rounding error of each entry.
     """
-    ab = np.zeros((W + 1, n))
+    parts = _tt_parts(hcol, delta, L)
+    ab = parts.fill(np.empty((parts.W + 1, hcol.size), order="F"))
+    return ab, parts.W, parts.err
+
+
+def _kk_diagonals(a: float | None, n: int) -> tuple[np.ndarray, float, float]:
+    """The three upper diagonals of ``K K^T``, ``K = Q^-1 = P^-1 D`` (see :func:`_kk_band`).
+
+    Returns an array of shape (3, N) laid out as the last three rows of LAPACK's upper band
+    storage (row 0: the second superdiagonal, entries from column 2; row 1: the first, from
+    column 1; row 2: the diagonal), ``s_K`` and the bound of ``||Q||_2``.
+    """
+    kk3 = np.zeros((3, n))
     if a is None:
-        ab[W] = 1.0
-        return ab, 1.0, 1.0
+        kk3[2] = 1.0
+        return kk3, 1.0, 1.0
     c = 1.0 / (1.0 - a) ** 2
     dg = np.full(n, c * (1.0 + a * a))
     dg[0] = c
@@ -577,12 +713,27 @@ def _kk_band(a: float | None, n: int, W: int) -> tuple[np.ndarray, float, float]
     main[:-1] += off * off * s2[1:]
     sup1 = dg[:-1] * off * s2[:-1] + off * dg[1:] * s2[1:]
     sup2 = off[:-1] * off[1:] * s2[1:-1]
-    ab[W] = main
-    ab[W - 1, 1:] = sup1
-    ab[W - 2, 2:] = sup2
+    kk3[2] = main
+    kk3[1, 1:] = sup1
+    kk3[0, 2:] = sup2
     row_sums = q_filter_with_pole(np.ones(n), a)
     qnorm = math.sqrt(float(np.max(s)) * float(np.max(row_sums))) * (1.0 + 1e-12)
-    return ab, float(np.min(scale)), qnorm
+    return kk3, float(np.min(scale)), qnorm
+
+
+def _kk_band(a: float | None, n: int, W: int) -> tuple[np.ndarray, float, float]:
+    """``K K^T`` with ``K = Q^-1 = P^-1 D`` (upper band storage of width W, ``W >= 2``).
+
+    ``Q = D^-1 F^T F`` with ``F = (1 - a) B^-1`` (B: 1 on the diagonal, -a below), so
+    ``P^-1 = (F^T F)^-1 = B B^T / (1 - a)^2`` is tridiagonal and ``K K^T = P^-1 D^2 P^-1``
+    pentadiagonal. Returns the band, ``s_K``, a lower bound of the least singular value of K
+    (``||P|| <= ||F||^2 <= 1``, so ``sigma_min(K) >= min_i D_ii``; 1 without Q), and the norm of
+    Q bound ``sqrt(||Q||_1 ||Q||_inf)`` (Q is entrywise nonnegative).
+    """
+    kk3, s_k, qnorm = _kk_diagonals(a, n)
+    ab = np.zeros((W + 1, n))
+    ab[W - 2 :] = kk3
+    return ab, s_k, qnorm
 
 
 def _q_scale(n: int, a: float) -> np.ndarray:
@@ -594,6 +745,177 @@ def _q_scale(n: int, a: float) -> np.ndarray:
     return lfilter(b, den, y[::-1])[::-1]
 
 
+#: Columns of the leading and trailing principal blocks whose banded Cholesky is tried before the
+#: whole band's (or three band widths, if more); used where the horizon is four blocks or longer.
+_BLOCK_COLUMNS = 2000
+
+
+def _a_columns(
+    parts: _TTBand, kk3: np.ndarray, ss: float, lo: int, hi: int, out: np.ndarray | None = None
+) -> np.ndarray:
+    """Columns ``[lo, hi)`` of the band of ``A = ss K K^T - T T^T`` (Fortran order).
+
+    Entry by entry the numbers of the whole band: ``-T T^T`` and, in the last three rows,
+    ``fl(ss K K^T) - T T^T``. Band entries of the first columns that reach above row ``lo``
+    are dropped (zero): the band of the principal block ``[lo, hi)``.
+    """
+    W = parts.W
+    B = np.empty((W + 1, hi - lo), order="F") if out is None else out
+    parts.fill(B, -1.0, lo)
+    B[W - 2 :] = ss * kk3[:, lo:hi] + B[W - 2 :]  # x - y == x + (-y) exactly
+    for ell in range(1, min(W, hi - lo) + 1):
+        B[W - ell, :ell] = 0.0  # zero already where lo = 0 (outside the matrix)
+    return B
+
+
+def _factor(B: np.ndarray) -> np.ndarray | None:
+    """LAPACK's banded Cholesky of ``B`` in place; None where it fails (not positive definite)."""
+    try:
+        return cholesky_banded(B, lower=False, overwrite_ab=True, check_finite=False)
+    except LinAlgError:
+        return None
+
+
+#: Columns after which the banded Cholesky's Schur complement has settled in the Toeplitz
+#: interior (measured for the painting gains, 20 Hz Q-filter, 632 lags: successive factor
+#: columns differ by about 1e-13 of entries of about 100 from column 3000 on).
+_SETTLE_COLUMNS = 3000
+#: Columns of the interior block whose one factorisation stands for all its repetitions.
+_REPEAT_COLUMNS = 2000
+#: The repeated block starts from the settled Schur complement minus this times its largest
+#: diagonal entry (on the diagonal), so that the block ends above where it started.
+_SCHUR_MARGIN = 1e-11
+#: The three factorisations are tried where their columns are at most this share of N.
+_REPEAT_MAX_SHARE = 0.6
+
+
+def _row_sums_of_gram(R: np.ndarray) -> np.ndarray:
+    """``|R|^T (|R| 1)``: the row sums of ``|R^T| |R|`` for an upper band factor (destroys R)."""
+    W = R.shape[0] - 1
+    np.abs(R, out=R)
+    return dtbmv(W, R, dtbmv(W, R, np.ones(R.shape[1])), trans=1)
+
+
+def _set_corner(ab: np.ndarray, M: np.ndarray, c0: int, *, zero_above: bool) -> None:
+    """Write the symmetric W x W ``M`` as the principal block at column ``c0`` of band ``ab``."""
+    W = ab.shape[0] - 1
+    for ell in range(W):
+        ab[W - ell, c0 + ell : c0 + W] = np.diagonal(M, ell)
+        if zero_above and ell:
+            ab[W - ell, c0 : c0 + ell] = 0.0
+    if zero_above:
+        ab[0, c0 : c0 + W] = 0.0
+
+
+def _repeated_block_test(parts: _TTBand, kk3: np.ndarray, ss: float, m: int) -> float | None:
+    r"""Positive semidefiniteness of ``A = ss K K^T - T T^T`` from three small factorisations.
+
+    Away from both ends every column of the band of the computed ``A`` is the same vector: the
+    matrix is Toeplitz there (``T_W`` its W x W principal block). Split the horizon into a head
+    ``[0, h)``, ``k`` blocks of ``P + W`` columns that overlap their neighbours in W columns,
+    all inside the Toeplitz part, and a tail ``[c, N)``, and write
+    ``fl(A) = A_h + sum_k B_k + A_t - sum_j eps_j`` with the principal blocks of ``fl(A)``
+    whose overlaps are shared out: the block after a junction keeps ``S`` there, the one before
+    it ``fl(T_W - S)`` (``eps_j`` the rounding of that difference). Then
+
+    * ``A_h``: the Cholesky factor of the leading block ``[0, h)`` (its last W columns ``R_22``)
+      gives ``A_h = R_h'^T R_h' + (R_22^T R_22 - S) - E_h``, and ``S = fl(R_22^T R_22) - eta I``
+      makes the middle term ``>= -D`` (the rounding of the product);
+    * every ``B_k`` is the same matrix: one factorisation (``S`` at the top, ``fl(T_W - S)`` at
+      the bottom; it succeeds when the Schur complement after ``P`` columns is above ``S``,
+      which the margin ``eta`` leaves room for);
+    * ``A_t``: the factorisation of the trailing block with ``S`` at its top.
+
+    Each factorisation satisfies ``R^T R = B + E``, ``|E| <= gamma_{W+1} |R^T| |R|``
+    (Higham, Thm 10.3), so ``fl(A) >= -e I`` with ``e`` the largest row sum of
+    ``gamma_{W+2} sum_b |R_b^T| |R_b|`` over the blocks (two of them on each overlap), plus
+    ``||D||`` and ``||eps||``. Returns ``e``, or None where the interior is too short or a
+    factorisation fails (then the whole band is factorised: nothing is concluded here).
+    """
+    W = parts.W
+    n = kk3.shape[1]
+    P = max(_REPEAT_COLUMNS, W)
+    # the Toeplitz part of fl(A): T T^T's constant columns and K K^T's constant ones
+    mid = n // 2
+    same = np.all(kk3 == kk3[:, mid : mid + 1], axis=0)
+    k_lo = int(np.flatnonzero(~same[:mid])[-1]) + 1 if not same[:mid].all() else 0
+    k_hi = mid + (int(np.flatnonzero(~same[mid:])[0]) if not same[mid:].all() else n - mid)
+    t0, t1 = max(parts.head.shape[1], k_lo), min(parts.r0, k_hi)
+    h = t0 + _SETTLE_COLUMNS + W
+    s0 = h - W
+    k = (t1 - W - s0 - W) // P  # blocks; the tail keeps at least W Toeplitz columns
+    if k < 1 or s0 < t0:
+        return None
+    c = s0 + k * P
+    if h + (P + W) + (n - c) > _REPEAT_MAX_SHARE * n:
+        return None
+    # the head: the leading block, and the Schur complement of its first h - W columns
+    Rh = _factor(_a_columns(parts, kk3, ss, 0, h))
+    if Rh is None:
+        return None
+    R22 = np.zeros((W, W))
+    for ell in range(W):
+        R22[np.arange(W - ell), np.arange(ell, W)] = Rh[W - ell, h - W + ell :]
+    G = R22.T @ R22
+    absR22 = np.abs(R22)
+    d_norm = _gamma(W + 2) * float(np.max(absR22.T @ (absR22 @ np.ones(W)))) * (1.0 + 1e-9)
+    g_max = float(np.max(np.diag(G)))
+    eta = _SCHUR_MARGIN * g_max
+    S = G.copy()
+    S[np.diag_indices(W)] -= eta
+    # R_22^T R_22 - S = (R_22^T R_22 - fl(G)) + (fl(G) - S) >= (-d_norm + eta - 2 u g_max) I:
+    # the margin covers the product's rounding (else the rest is added to the bound)
+    d_extra = max(0.0, d_norm - (eta - 2.0 * _UNIT_ROUNDOFF * g_max))
+    # T_W and the bottom corner fl(T_W - S)
+    colA = parts.fill(np.empty((W + 1, 1), order="F"), -1.0, t0)[:, 0]  # a whole column
+    colA[W - 2 :] = ss * kk3[:, t0] + colA[W - 2 :]
+    TW = np.zeros((W, W))
+    for ell in range(W):
+        TW[np.arange(W - ell), np.arange(ell, W)] = colA[W - ell]
+    TW = TW + np.triu(TW, 1).T
+    C = TW - S
+    eps_norm = _UNIT_ROUNDOFF * (1.0 + 1e-9) * float(np.max(np.abs(C).sum(axis=1))) * 2.0
+    # one interior block: columns s0 .. s0 + P + W - 1 of fl(A), S at the top, C at the bottom
+    B = _a_columns(parts, kk3, ss, s0, s0 + P + W)
+    _set_corner(B, S, 0, zero_above=True)
+    _set_corner(B, C, P, zero_above=False)
+    RB = _factor(B)
+    if RB is None:
+        return None
+    # the tail: columns c .. N-1 of fl(A), S at the top
+    Tb = _a_columns(parts, kk3, ss, c, n)
+    _set_corner(Tb, S, 0, zero_above=True)
+    Rt = _factor(Tb)
+    if Rt is None:
+        return None
+    vh = _row_sums_of_gram(Rh)
+    vb = _row_sums_of_gram(RB)
+    vt = _row_sums_of_gram(Rt)
+    worst = max(
+        float(vh[: h - W].max()),
+        float((vh[h - W :] + vb[:W]).max()),  # head / first block
+        float(vb[W:P].max()),
+        float((vb[P:] + vb[:W]).max()) if k >= 2 else 0.0,  # block / block
+        float((vb[P:] + vt[:W]).max()),  # last block / tail
+        float(vt[W:].max(initial=0.0)),
+    )
+    return _gamma(W + 2) * worst * (1.0 + 1e-9) + d_extra + eps_norm
+
+
+def _abs_sums(R: np.ndarray) -> tuple[float, float]:
+    """``||R||_1`` and ``||R||_inf`` of an upper band factor (LAPACK storage, Fortran order).
+
+    Overwrites ``R`` with ``|R|`` (no N x W temporary). Column ``j`` of the storage holds
+    ``R[j - W .. j, j]``, so ``||R||_1`` is its largest column sum; the row sums are
+    ``|R| 1``, BLAS ``dtbmv`` on the band.
+    """
+    W = R.shape[0] - 1
+    np.abs(R, out=R)
+    col_max = float(R.sum(axis=0).max())
+    row_max = float(dtbmv(W, R, np.ones(R.shape[1])).max())
+    return col_max, row_max
+
+
 def _lifted_upper_bound(
     hcol: np.ndarray, delta: int, a: float | None, lower: float, settings: IlcAnalysisSettings
 ) -> tuple[float, str]:
@@ -603,12 +925,26 @@ def _lifted_upper_bound(
     sum_{k >= L} |h_k|``. For ``X_L = Q (I - S H_L) = K^-1 T_L`` (``K = Q^-1`` tridiagonal times
     diagonal), ``||X_L|| <= sigma`` iff ``sigma^2 K K^T - T_L T_L^T`` is positive
     semidefinite, a banded matrix whose Cholesky factorisation (LAPACK ``pbtrf``) is the test;
-    its rounding is bounded a posteriori. Returns (bound, how).
+    its rounding is bounded a posteriori. On long horizons a sigma is first tried on the
+    leading and the trailing principal block (``_BLOCK_COLUMNS`` columns each): where either
+    is not positive definite, neither is the whole matrix, and the whole band is not factorised
+    (the try at the Lanczos value usually fails at the last pivot); a sigma that passes is
+    then proven by three small factorisations where the Toeplitz interior has settled
+    (:func:`_repeated_block_test`), else by the whole band's. BLAS runs on one thread here
+    (:class:`_SingleThreadedBlas`). Returns (bound, how).
     """
+    with _SingleThreadedBlas():
+        return _banded_bound(hcol, delta, a, lower, settings)
+
+
+def _banded_bound(
+    hcol: np.ndarray, delta: int, a: float | None, lower: float, settings: IlcAnalysisSettings
+) -> tuple[float, str]:
+    """:func:`_lifted_upper_bound`'s work (BLAS threads as the caller set them)."""
     n = hcol.size
     absh = np.abs(hcol)
     tails = np.concatenate([np.cumsum(absh[::-1])[::-1], [0.0]])  # tails[L] = sum_{k>=L}|h_k|
-    qnorm = 1.0 if a is None else _kk_band(a, n, 2)[2]
+    kk3, s_k, qnorm = _kk_diagonals(a, n)
     snorm = math.sqrt(max(delta, 1))
     budget = min(max(0.25 * (1.0 - lower), settings.bound_min_tail), settings.bound_max_tail)
     factor = qnorm * snorm
@@ -616,11 +952,24 @@ def _lifted_upper_bound(
     L = int(ok[0]) if ok.size else n
     L = max(2, min(L, settings.bound_max_lags, n))
     tail = factor * float(tails[L]) * (1.0 + 1e-9)
-    tt, W, err_t = _tt_band(hcol, delta, L)
-    W = max(W, 2)
-    if tt.shape[0] < W + 1:
-        tt = np.vstack([np.zeros((W + 1 - tt.shape[0], n)), tt])
-    kk, s_k, _ = _kk_band(a, n, W)
+
+    parts = _tt_parts(hcol, delta, L)
+    W, err_t = max(parts.W, 2), parts.err
+    if parts.W < 2:  # a band of width 2 at least: K K^T is pentadiagonal
+        pad = np.zeros((2 - parts.W, 1))
+        parts = dataclasses.replace(
+            parts,
+            head=np.vstack([np.repeat(pad, parts.head.shape[1], 1), parts.head]),
+            const=np.concatenate([pad[:, 0], parts.const]),
+            tail=np.vstack([np.repeat(pad, parts.tail.shape[1], 1), parts.tail]),
+            W=W,
+        )
+    kk_max = float(np.max(np.abs(kk3)))
+    tt_max = parts.abs_max(slice(0, W - 2))  # rows of A without K K^T: max |A| there
+    tt3 = parts.fill(np.empty((3, n)), 1.0, 0, slice(W - 2, None))
+    m = max(_BLOCK_COLUMNS, 3 * (W + 1))
+    m = m if n >= 4 * m else 0
+    A: np.ndarray | None = None
     # ||X_L|| <= ||X|| + tail: first the Lanczos value itself, then up to lower + tail and above
     first = lower * (1.0 + settings.bound_first_step)
     top = (lower + tail) * (1.0 + settings.bound_first_step)
@@ -628,22 +977,34 @@ def _lifted_upper_bound(
     trials += [trials[-1] * 1.03 ** k for k in range(1, max(0, settings.bound_attempts - 5) + 1)]
     sig = first
     for sig in trials[: settings.bound_attempts]:
-        A = sig * sig * kk - tt
-        try:
-            R = cholesky_banded(A, lower=False, check_finite=False)
-        except LinAlgError:
+        ss = sig * sig
+        # a principal block that is not positive definite rejects sig (so would the whole band)
+        if m and (
+            _factor(_a_columns(parts, kk3, ss, n - m, n)) is None
+            or _factor(_a_columns(parts, kk3, ss, 0, m)) is None
+        ):
             continue
-        absR = np.abs(R)
-        col = absR.sum(axis=0)  # ||R||_1 (R upper: column j holds R[j - W .. j, j])
-        rows = np.zeros(n)
-        for r in range(W + 1):
-            rows[: n - (W - r)] += absR[r, W - r :]
-        err_r = _gamma(W + 2) * float(col.max()) * float(rows.max()) * (1.0 + 1e-9)
+        # max |A| (rounding of forming A): the rows without K K^T are -T T^T
+        a_max = max(tt_max, float(np.max(np.abs(ss * kk3 - tt3))))
         err_a = (2 * W + 1) * (
-            err_t
-            + _gamma(8) * sig * sig * float(np.max(np.abs(kk)))
-            + _UNIT_ROUNDOFF * float(np.max(np.abs(A)))
+            err_t + _gamma(8) * sig * sig * kk_max + _UNIT_ROUNDOFF * a_max
         )
+        if m:
+            err_c = _repeated_block_test(parts, kk3, ss, m)
+            if err_c is not None:  # positive semidefinite up to err_c: proven
+                e = err_c + err_a
+                hi_l = math.sqrt(sig * sig + e / (s_k * s_k))
+                return hi_l + tail, (
+                    f"banded Cholesky, repeated interior block (lags < {L}, band {W}; "
+                    f"tail {tail:.1e}, rounding {e / (s_k * s_k):.1e})"
+                )
+        if A is None:
+            A = np.empty((W + 1, n), order="F")
+        R = _factor(_a_columns(parts, kk3, ss, 0, n, out=A))  # in place
+        if R is None:
+            continue
+        col_max, row_max = _abs_sums(R)  # ||R||_1 (R upper: column j holds R[j - W .. j, j])
+        err_r = _gamma(W + 2) * col_max * row_max * (1.0 + 1e-9)
         e = err_r + err_a
         hi_l = math.sqrt(sig * sig + e / (s_k * s_k))
         return hi_l + tail, (
@@ -669,6 +1030,14 @@ def _lanczos_norm(
     symbol peaks), plus a little noise; for a Toeplitz matrix that is close to the top singular
     vector, so far fewer steps are needed.
     """
+    with _SingleThreadedBlas():
+        return _lanczos_steps(op, seed=seed, omega_h=omega_h, tol=tol, max_steps=max_steps)
+
+
+def _lanczos_steps(
+    op: _Lifted, *, seed: int, omega_h: float | None, tol: float, max_steps: int
+) -> tuple[float, int, float]:
+    """:func:`_lanczos_norm`'s iteration (BLAS threads as the caller set them)."""
     n = op.n
     rng = np.random.default_rng(seed)
     m_max = min(n, max_steps)
@@ -687,8 +1056,7 @@ def _lanczos_norm(
     for k in range(m_max):
         w = op.rmatvec(op.matvec(V[k]))
         a = float(np.einsum("i,i->", V[k], w))
-        for _ in range(2):  # full reorthogonalisation, twice is enough
-            w -= _combine_rows(V[: k + 1], _dot_rows(V[: k + 1], w))
+        _cgs2(V[: k + 1], w)  # full reorthogonalisation, twice is enough
         b = _norm(w)
         alpha.append(a)
         beta.append(b)
@@ -706,7 +1074,13 @@ def _lanczos_norm(
 
 
 def _arnoldi_rho(op: _Lifted, *, seed: int, steps: int) -> float:
-    """Largest |Ritz value| of an Arnoldi process: an estimate of rho, not a bound."""
+    """Largest |Ritz value| of an Arnoldi process: an estimate of rho, not a bound.
+
+    Gram-Schmidt in numpy's own loops, twice, as always: the estimate of an unconverged
+    Arnoldi process on this non-normal matrix moves with the rounding of the projections (a
+    fused three-pass version with BLAS was 1.6 times faster at N = 40 000 but moved it by
+    1.1e-3 at N = 300 with a 150 Hz Q-filter, 5e-8 at N = 1000, Delta = 2 ms), so it is kept.
+    """
     n = op.n
     m = min(n, steps)
     rng = np.random.default_rng(seed)
