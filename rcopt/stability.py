@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -81,6 +82,9 @@ OBSERVER_FORMS = ("A", "B", "none")
 
 #: Relative tolerance of the check that M(q) = M0 + M1 cos(theta2) (floating-point noise only).
 _FORM_RTOL = 1e-9
+
+#: Serialises the SDP cache's np.load (see :func:`_cached_solve`'s comment).
+_NPZ_READ_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -937,7 +941,10 @@ def _cached_solve(
         return (*_clarabel_solve(n_z, c, A, b, sizes, solver_options), False)
     path = folder / f"{_PREFIX}sdp_{digest.hexdigest()[:24]}.npz"
     try:
-        with np.load(path, allow_pickle=False) as data:
+        # one reader at a time: np.load parses the header with ast.literal_eval, which on
+        # CPython 3.11 can fail from concurrent threads ("SystemError: AST constructor
+        # recursion depth mismatch"); the LMI threads read their caches side by side
+        with _NPZ_READ_LOCK, np.load(path, allow_pickle=False) as data:
             status = str(data["status"])
             x = np.array(data["x"], dtype=float) if bool(data["solved"]) else None
         if x is None or x.shape == (n_z,):
