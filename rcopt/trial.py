@@ -250,7 +250,10 @@ class TrialSetup:
     M_ref: np.ndarray | None = field(repr=False)
     """M_n(q_r(t_k)), (N + 1, n, n), kg m^2, for the scaled learning law; else None."""
     law: AnticipatoryILC = field(repr=False)
-    """The learning law of ``[ilc]`` on this grid."""
+    """The paper's anticipatory PD law with ``[ilc]``'s form, gains, Delta and Q-filter on this
+    grid: the law that runs with ``[ilc].law = "pd"``, and the one the C package's
+    ``rcopt_ilc_update`` runs whatever ``[ilc].law`` is. A model-based law (``"gradient"``,
+    ``"norm-optimal"``) is built from this setup by :func:`rcopt.simulation.learning_law`."""
     torque_limit: np.ndarray | None = field(repr=False)
     """``[controller].torque_limit``, N m, or None."""
     noise_std: np.ndarray = field(repr=False)

@@ -402,6 +402,188 @@ def test_cli_without_compiler_says_so_in_one_line(tmp_path, capsys, monkeypatch)
     assert not out.exists()
 
 
+# --------------------------------------------------------------------------------------------
+# A model-based law: its u_l in the package, its name in the README and the CLI line, and the
+# table path a host-side update takes between trials
+# --------------------------------------------------------------------------------------------
+
+NO_ITERATIONS = 2
+
+
+def _c_table(text, name):
+    body = re.search(rf"{name}\[\d+\] = \{{(.*?)\}};", text, re.S).group(1)
+    return np.array([float(x) for x in body.replace("\n", " ").split(",")])
+
+
+@pytest.fixture(scope="module")
+def spec_no(spec):
+    """painting with [ilc].law = "norm-optimal"."""
+    return dataclasses.replace(spec, ilc=dataclasses.replace(spec.ilc, law="norm-optimal"))
+
+
+@pytest.fixture(scope="module")
+def no_sim(spec_no, reference):
+    """The norm-optimal law's own ILC run, independently of the package."""
+    return simulate(spec_no, reference=reference, iterations=NO_ITERATIONS, progress=False)
+
+
+@pytest.fixture(scope="module")
+def no_package(spec_no, reference, tmp_path_factory):
+    """The package of the norm-optimal file, as `rcopt codegen` builds it (it simulates the
+    law itself)."""
+    out = tmp_path_factory.mktemp("codegen_no") / "painting_no"
+    return cg.write_package(spec_no, out, iterations=NO_ITERATIONS, reference=reference)
+
+
+@pytest.fixture(scope="module")
+def no_example(no_package, tmp_path_factory):
+    """The norm-optimal package's example, compiled."""
+    if find_compiler() is None:
+        pytest.skip("no C compiler (gcc, cc, $CC)")
+    return cg.build_example(no_package.out_dir, tmp_path_factory.mktemp("build_no"))
+
+
+@pytest.fixture(scope="module")
+def no_law(no_package):
+    """The norm-optimal law of the package's trial setup, as the host runs it."""
+    from rcopt.simulation import learning_law
+
+    return learning_law(no_package.loop.setup)
+
+
+def test_model_based_package_carries_that_laws_u_l(spec_no, no_sim, no_package, package):
+    """The compiled-in u_l of a norm-optimal file is the norm-optimal law's u_l of its last
+    trial (equal to round-off), not the PD law's learned in the sampled loop."""
+    res = no_package
+    assert res.law == "norm-optimal" and res.learning == "simulation"
+    assert res.law_description == no_sim.learning and "norm-optimal law" in no_sim.learning
+    data = (res.out_dir / "rcopt_controller_data.c").read_text()
+    u_table = _c_table(data, "rcopt_u_l_table").reshape(no_sim.last.u_l.shape)
+    np.testing.assert_allclose(u_table, no_sim.last.u_l, rtol=1e-15, atol=1e-13)
+    assert res.rms_continuous_rad == no_sim.rms_rad[-1]
+    # the sampled RMS is that of the same u_l in the package's sampled-data loop
+    assert res.rms_sampled_rad == res.loop.run_trial(no_sim.last.u_l).rms_rad
+    pd_u_l = res.loop.run_trials(res.loop.law.initial_state(res.n_samples), NO_ITERATIONS)[-1]
+    assert np.max(np.abs(u_table - pd_u_l.u_l)) > 1e-3  # what it carried before: the PD law's
+    # the learning state compiled in for rcopt_ilc_update continues from that u_l
+    np.testing.assert_allclose(res.loop.law.learning_input(res.v), no_sim.last.u_l,
+                               rtol=1e-12, atol=1e-12)
+    with pytest.raises(InputError, match=r'\[ilc\]\.law = "norm-optimal" with learning='
+                                         r'"sampled".*expected learning="simulation"'):
+        cg.build_package(spec_no, simulation=no_sim, learning="sampled")
+    assert package.law == "pd" and package.learning == "sampled"  # the PD default as before
+
+
+def test_model_based_readme_and_summary_name_the_law(no_package, package):
+    readme = (no_package.out_dir / "README.md").read_text()
+    assert '**norm-optimal** learning law (`[ilc].law = "norm-optimal"`' in readme
+    assert "continuous-time loop of `rcopt simulate`" in readme
+    assert "`rcopt_ilc_update` in this package is not that law" in readme
+    assert "./rcopt_example --u-l u_l.bin" in readme and "law_table(law, state" in readme
+    lines = no_package.summary().splitlines()
+    cont = next(x for x in lines if "continuous-time controller" in x)
+    sampled = next(x for x in lines if "sampled-data controller" in x)
+    assert cont.endswith("norm-optimal law)")
+    assert f"u_l of trial {NO_ITERATIONS} of the norm-optimal law in rcopt simulate" in sampled
+    assert any(x.startswith("between trials: the norm-optimal update runs on a host")
+               for x in lines)
+    pd_readme = (package.out_dir / "README.md").read_text()
+    assert "**anticipatory PD** learning law" in pd_readme
+    assert "`rcopt_ilc_update` runs this anticipatory PD law on the target" in pd_readme
+    assert "pd law" in package.summary() and "between trials" not in package.summary()
+
+
+def test_example_loads_a_law_table_and_tracks_with_it(spec_no, no_sim, no_package, no_example,
+                                                      no_law, tmp_path):
+    """The host path between trials: the norm-optimal update on the measurements of the
+    simulation's last trial, written by law_table, read by the compiled example with
+    rcopt_set_feedforward; the trial it runs is that of the Python sampled-data loop with
+    that u_l, to 1e-9."""
+    from rcopt.learning import TrialData
+    from rcopt.learning.table import law_table, read_u_l_table
+
+    law, exe = no_law, no_example
+    last = no_sim.last
+    state = law.update(last.u_l, TrialData(e=last.e, de=last.de, u_l=last.u_l,
+                                           tau_hat=last.tau_hat))
+    table = law_table(law, state, tmp_path / "u_l.bin")
+    u_next = read_u_l_table(table, no_package.n_samples, spec_no.n_joints)
+    np.testing.assert_array_equal(u_next, law.learning_input(state))
+    rms_c = cg.run_example(exe, u_l_table=table)
+    expected = no_package.loop.run_trial(u_next).rms_rad
+    assert len(rms_c) == 1 and rms_c[0] == pytest.approx(expected, rel=cg.CHECK_RTOL)
+    compiled = cg.run_example(exe, 1)[0]  # the compiled-in table: another trial
+    assert compiled == pytest.approx(no_package.rms_sampled_rad, rel=cg.CHECK_RTOL)
+    assert abs(rms_c[0] - compiled) > 1e-3 * compiled
+    assert rms_c[0] < 1e-3  # it tracks: well below trial 1 (1.7e-3 rad)
+    short = tmp_path / "short.bin"
+    short.write_bytes(table.read_bytes()[:-8])
+    bad = subprocess.run([str(exe), "--u-l", str(short)], capture_output=True, text=True)
+    assert bad.returncode == 2 and "expected 12002" in bad.stderr
+    with pytest.raises(InputError, match="continuous=True and a u_l_table"):
+        cg.run_example(exe, continuous=True, u_l_table=table)
+
+
+def test_trial_log_holds_the_trials_measurements(spec_no, no_package, no_example, tmp_path):
+    """`--log`: e, de and u_l of the trial are those of the Python sampled-data loop; tau_hat
+    is the observer's estimate, checked against the torque it went into,
+    tau = u_b + u_l - tau_hat (painting: no saturation), u_b computed independently."""
+    from rcopt.arms import model_arm
+    from rcopt.controller import computed_torque_function
+    from rcopt.learning.table import read_trial_log, write_u_l_table
+
+    loop = no_package.loop
+    u_l = loop.law.learning_input(no_package.v)
+    exe = no_example
+    table = write_u_l_table(tmp_path / "u_l.bin", u_l)
+    rms = cg.run_example(exe, u_l_table=table, log=tmp_path / "trial.bin")[0]
+    log = read_trial_log(tmp_path / "trial.bin", no_package.n_samples, spec_no.n_joints)
+    py = loop.run_trial(u_l)
+    assert rms == pytest.approx(py.rms_rad, rel=cg.CHECK_RTOL)
+    np.testing.assert_allclose(log.e, py.e, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(log.de, py.de, rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(log.u_l, u_l)
+    fb = computed_torque_function(model_arm(spec_no)).map(loop.n_steps)
+    u_b = np.asarray(fb(py.q[:-1].T, py.dq[:-1].T, loop.q_r[:-1].T, loop.dq_r[:-1].T,
+                        loop.ddq_r[:-1].T, spec_no.controller.Kp, spec_no.controller.Kd)).T
+    np.testing.assert_allclose(log.tau_hat[:-1], u_b + u_l[:-1] - py.tau, rtol=0, atol=1e-9)
+    assert np.max(np.abs(log.tau_hat)) > 1.0  # an estimate, not zeros
+    with pytest.raises(InputError, match="a log but no u_l_table"):
+        cg.run_example(exe, log=tmp_path / "x.bin")
+    with pytest.raises(InputError, match=r"96016 bytes; expected 384064, the tables e, de, u_l"):
+        read_trial_log(table, no_package.n_samples, spec_no.n_joints)
+
+
+@needs_cc
+def test_host_loop_with_the_pd_law_is_the_in_c_update(package, example, tmp_path):
+    """The table path with the PD law's update on the host gives the trials of the PD law's
+    own C update (`./rcopt_example 3`, rcopt_ilc_update) to 1e-9: the two paths are one law."""
+    from rcopt.learning import PDLaw
+    from rcopt.learning.table import state_of_table
+
+    law = PDLaw(ilc=package.loop.law)
+    u_l = package.loop.law.learning_input(package.v)
+    host = cg.learn_on_host(example, law, state_of_table(law, u_l), 3, tmp_path)
+    np.testing.assert_allclose(host.rms_rad, cg.run_example(example, 3), rtol=1e-9)
+    assert host.update_s.shape == (3,)
+
+
+def test_host_loop_with_the_norm_optimal_law_learns_on_the_target(no_package, no_example,
+                                                                  no_law, tmp_path):
+    """The deployed loop of a model-based law: the norm-optimal update on the host from the
+    target's logged trials, each new u_l loaded with rcopt_set_feedforward. From the
+    compiled-in u_l (learned in the continuous-time simulation, 9.4e-5 rad in the sampled
+    loop) two host updates bring the sampled-data trial below 1e-7 rad, under the PD law's
+    trial-80 error there (6.6e-7 rad, docs/codegen.md)."""
+    from rcopt.learning.table import state_of_table
+
+    u_l = no_package.loop.law.learning_input(no_package.v)
+    host = cg.learn_on_host(no_example, no_law, state_of_table(no_law, u_l), 3, tmp_path)
+    assert host.rms_rad[0] == pytest.approx(no_package.rms_sampled_rad, rel=cg.CHECK_RTOL)
+    assert host.rms_rad[1] < 0.05 * host.rms_rad[0]
+    assert host.rms_rad[2] < 1e-7
+
+
 def test_doctests():
     import doctest
 

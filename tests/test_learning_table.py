@@ -17,7 +17,14 @@ from rcopt._native import find_compiler
 from rcopt.errors import InputError
 from rcopt.ilc import AnticipatoryILC
 from rcopt.learning import PDLaw, TrialData
-from rcopt.learning.table import law_table, read_u_l_table, u_l_table_bytes, write_u_l_table
+from rcopt.learning.table import (
+    law_table,
+    read_trial_log,
+    read_u_l_table,
+    state_of_table,
+    u_l_table_bytes,
+    write_u_l_table,
+)
 
 LOADER = r"""
 #include <stdio.h>
@@ -116,3 +123,34 @@ def test_the_compiled_package_loads_the_table(tmp_path):
     short = write_u_l_table(tmp_path / "short.bin", (u_compiled + delta)[:-1])
     bad = subprocess.run([str(exe), str(short), "500"], capture_output=True, text=True)
     assert bad.returncode == 3
+
+
+def test_state_of_table_gives_back_the_table():
+    """For the scaled PD law the state is w = M^-1 u_l (checked by its own learning input),
+    for the torque law u_l itself; another object is refused by name."""
+    rng = np.random.default_rng(4)
+    A = rng.standard_normal((5, 2, 2))
+    M = A @ A.transpose(0, 2, 1) + 2 * np.eye(2)  # SPD per sample
+    scaled = PDLaw(ilc=AnticipatoryILC(form="scaled", kp=[3.0, 2.0], kd=[0.1, 0.1], delta=1,
+                                       sample_time_s=1e-3, M_ref=M))
+    u = rng.standard_normal((5, 2))
+    w = state_of_table(scaled, u)
+    np.testing.assert_allclose(scaled.learning_input(w), u, rtol=1e-12, atol=1e-14)
+    assert np.max(np.abs(w - u)) > 1e-3  # not u_l itself
+    torque = PDLaw(ilc=AnticipatoryILC(form="torque", kp=[3.0, 2.0], kd=[0.0, 0.0], delta=0,
+                                       sample_time_s=1e-3))
+    np.testing.assert_array_equal(torque.learning_input(state_of_table(torque, u)), u)
+    with pytest.raises(InputError, match="state_of_table got a str"):
+        state_of_table("pd", u)
+
+
+def test_trial_log_is_four_tables_in_order(tmp_path):
+    rng = np.random.default_rng(5)
+    parts = [rng.standard_normal((4, 3)) for _ in range(4)]
+    p = tmp_path / "trial.bin"
+    p.write_bytes(b"".join(u_l_table_bytes(x) for x in parts))
+    trial = read_trial_log(p, 4, 3)
+    for name, x in zip(("e", "de", "u_l", "tau_hat"), parts, strict=True):
+        np.testing.assert_array_equal(getattr(trial, name), x)
+    with pytest.raises(InputError, match="384 bytes; expected 512"):
+        read_trial_log(p, 4, 4)

@@ -42,8 +42,10 @@ from rcopt._native import require_compiler
 from rcopt.codegen._build import (
     CHECK_RTOL,
     CODEGEN_CFLAGS,
+    HostLearning,
     build_example,
     check_example,
+    learn_on_host,
     run_example,
 )
 from rcopt.codegen._functions import simulation_step_function
@@ -68,4 +70,6 @@ __all__ = [
     "build_example",
     "run_example",
     "check_example",
+    "HostLearning",
+    "learn_on_host",
 ]

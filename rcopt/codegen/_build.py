@@ -17,9 +17,15 @@ from __future__ import annotations
 import re
 import subprocess
 import tempfile
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from rcopt._native import cached_executable, require_compiler
+from rcopt._validation import check_scalar
 from rcopt.codegen._package import CodegenPackage, CodegenResult
 from rcopt.errors import BuildError, InputError
 
@@ -91,7 +97,8 @@ def build_example(
     return cached_executable("example", key, exe, build)
 
 
-def run_example(executable: str | Path, trials: int = 1, *, continuous: bool = False
+def run_example(executable: str | Path, trials: int = 1, *, continuous: bool = False,
+                u_l_table: str | Path | None = None, log: str | Path | None = None
                 ) -> list[float]:
     """Run the example for ``trials`` trials and return the RMS error it prints per trial, rad.
 
@@ -104,6 +111,14 @@ def run_example(executable: str | Path, trials: int = 1, *, continuous: bool = F
     continuous : bool
         Run the continuous-time check instead (one value: the RMS error of rcopt.simulation's
         loop for the compiled-in trial).
+    u_l_table : str or pathlib.Path, optional
+        Run one trial with the feed-forward of this table file instead
+        (``rcopt_example --u-l FILE``: read, loaded with ``rcopt_set_feedforward``; the file
+        of :func:`rcopt.learning.table.write_u_l_table` or
+        :func:`~rcopt.learning.table.law_table`).
+    log : str or pathlib.Path, optional
+        With ``u_l_table``: write that trial's e, de, u_l and tau_hat to this file
+        (``--log``; read it with :func:`rcopt.learning.table.read_trial_log`).
 
     Returns
     -------
@@ -115,7 +130,17 @@ def run_example(executable: str | Path, trials: int = 1, *, continuous: bool = F
     BuildError
         If the example exits non-zero or prints no RMS error.
     """
-    argv = [str(executable), "--continuous" if continuous else str(int(trials))]
+    if u_l_table is not None and continuous:
+        raise InputError("run_example got continuous=True and a u_l_table; expected one of "
+                         "them (the continuous-time check runs the simulation's own u_l).")
+    if log is not None and u_l_table is None:
+        raise InputError("run_example got a log but no u_l_table; expected both (the trial "
+                         "log is written by `rcopt_example --u-l FILE --log LOG`).")
+    if u_l_table is not None:
+        argv = [str(executable), "--u-l", str(u_l_table)]
+        argv += [] if log is None else ["--log", str(log)]
+    else:
+        argv = [str(executable), "--continuous" if continuous else str(int(trials))]
     proc = subprocess.run(argv, capture_output=True, text=True, check=False)
     pattern = r"^continuous-time trial .*RMS error (\S+) rad" if continuous else (
         r"^trial \d+ .*RMS error (\S+) rad")
@@ -181,3 +206,60 @@ def check_example(package: CodegenResult | CodegenPackage) -> tuple[float, float
         rms_cont = run_example(exe, continuous=True)[0]
     return (abs(rms_c - result.rms_sampled_rad) / result.rms_sampled_rad,
             abs(rms_cont - result.rms_continuous_rad) / result.rms_continuous_rad)
+
+
+@dataclass(frozen=True, kw_only=True)
+class HostLearning:
+    """The trials of :func:`learn_on_host`: the target's RMS errors and the law's last state."""
+
+    rms_rad: np.ndarray
+    """RMS error of each trial the example ran, shape (n_trials,), rad."""
+    state: Any = field(repr=False)
+    """The law's state after the last update: its u_l is that of the next trial."""
+    update_s: np.ndarray
+    """Wall time of each update on the host, shape (n_trials,), s."""
+
+
+def learn_on_host(
+    executable: str | Path, law: Any, state: Any, n_trials: int, folder: str | Path,
+) -> HostLearning:
+    """Trials on the target with the learning law's update on the host in between.
+
+    The loop a model-based law runs in deployment, with the package's example as the target:
+    per trial, :func:`~rcopt.learning.table.law_table` writes the law's u_l, the example
+    loads it (``rcopt_set_feedforward``), runs the trial against its plant and writes the
+    trial's e, de, u_l and tau_hat (``--u-l FILE --log LOG``), and the host reads them
+    (:func:`~rcopt.learning.table.read_trial_log`) and updates the law.
+
+    Parameters
+    ----------
+    executable : str or pathlib.Path
+        The example (:func:`build_example`).
+    law : rcopt.learning.LearningLaw
+        The law (:func:`rcopt.simulation.learning_law` of the package's trial setup).
+    state : object
+        Its state before the first trial (:func:`rcopt.learning.table.state_of_table` of the
+        package's compiled-in u_l, say).
+    n_trials : int
+        Trials to run; the law is updated after each.
+    folder : str or pathlib.Path
+        Where ``u_l.bin`` and ``trial.bin`` are written (an existing folder).
+
+    Returns
+    -------
+    HostLearning
+    """
+    from rcopt.learning.table import law_table, read_trial_log
+
+    count = int(check_scalar("n_trials", n_trials, integer=True, positive=True))
+    work = Path(folder)
+    table, log = work / "u_l.bin", work / "trial.bin"
+    rms, update_s = [], []
+    for _ in range(count):
+        u_l = law_table(law, state, table)
+        rms.append(run_example(executable, u_l_table=u_l, log=log)[0])
+        shape = law.learning_input(state).shape
+        t0 = time.perf_counter()
+        state = law.update(state, read_trial_log(log, *shape))
+        update_s.append(time.perf_counter() - t0)
+    return HostLearning(rms_rad=np.array(rms), state=state, update_s=np.array(update_s))

@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from rcopt.arms import model_arm, plant_arm
+from rcopt.observer import disturbance_observer
 from rcopt.problem import ProblemSpec
 from rcopt.scenario import base_motion_expr, disturbance_expr
 from rcopt.simulation import ClosedLoopRollout
@@ -65,3 +66,29 @@ def simulation_step_function(spec: ProblemSpec) -> tuple[ca.Function, np.ndarray
                      ["t", "x", "u_l", "noise", "ref"], ["x_next"], {"cse": True})
     return fn, params
 
+
+
+def observer_estimate_function(spec: ProblemSpec) -> ca.Function:
+    r"""The observer's estimate at one sample, for the target to log:
+    ``rcopt_obs_estimate(q, dq, z) -> tau_hat``.
+
+    :math:`\hat\tau_d = z + p(q, \dot q)` (:attr:`rcopt.observer.DisturbanceObserver.output`)
+    with the file's gain compiled in, the value the controller step uses at that sample; zeros
+    without an observer. A model-based learning law updated on a host needs it per sample
+    (:attr:`rcopt.learning.TrialData.tau_hat`).
+
+    Examples
+    --------
+    >>> from rcopt.problem import load_problem, problems_dir
+    >>> fn = observer_estimate_function(load_problem(problems_dir() / "painting.toml"))
+    >>> fn.name(), fn.name_in(), fn.name_out()
+    ('rcopt_obs_estimate', ['q', 'dq', 'z'], ['tau_hat'])
+    """
+    n = spec.n_joints
+    obs = disturbance_observer(model_arm(spec), spec.observer.effective_form)
+    q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
+    z = ca.SX.sym("z", obs.n_states)
+    tau_hat = (obs.output(q, dq, z, ca.DM(np.asarray(spec.observer.gain, dtype=float)))
+               if obs.n_states else ca.SX.zeros(n))
+    return ca.Function("rcopt_obs_estimate", [q, dq, z], [ca.densify(tau_hat)],
+                       ["q", "dq", "z"], ["tau_hat"], {"cse": True})

@@ -24,7 +24,7 @@ import numpy as np
 from rcopt._output import atomic_output_dir, check_output_dir
 from rcopt._validation import check_choice, check_scalar
 from rcopt.codegen._cgen import _c_array, _c_vec, _function_body, _generate, _work_sizes
-from rcopt.codegen._functions import simulation_step_function
+from rcopt.codegen._functions import observer_estimate_function, simulation_step_function
 from rcopt.errors import InputError
 from rcopt.ilc import q_filter_pole
 from rcopt.problem import ProblemSpec
@@ -37,6 +37,10 @@ TEMPLATES = (
     "rcopt_controller.h", "rcopt_controller.c", "rcopt_plant.h", "rcopt_plant.c", "main.c",
     "Makefile", "CMakeLists.txt", "README.md",
 )
+
+
+#: The learning laws of ``[ilc].law`` as the package's README names them.
+_LAW_NAMES = {"pd": "anticipatory PD", "gradient": "gradient", "norm-optimal": "norm-optimal"}
 
 
 @cache
@@ -81,6 +85,12 @@ class CodegenResult:
     (:class:`SampledDataLoop`): what the example prints, rad."""
     learning: str
     """Where u_l was learned: ``"sampled"`` or ``"simulation"``."""
+    law: str = "pd"
+    """The learning law whose u_l is compiled in: ``[ilc].law`` (``"pd"``, ``"gradient"`` or
+    ``"norm-optimal"``)."""
+    law_description: str = ""
+    """That law and its settings, one line (:meth:`rcopt.learning.LearningLaw.describe_gains`
+    of the law that learned the compiled-in u_l)."""
     u_l_simulation: np.ndarray = field(repr=False)
     """u_l of the trial in rcopt.simulation (the example's ``--continuous`` check uses it)."""
     n_samples: int
@@ -95,21 +105,40 @@ class CodegenResult:
     """The plant noise of the trial compiled into the example, or None."""
 
     def summary(self) -> str:
-        """A few lines for the command line."""
+        """A few lines for the command line: the law, and which two RMS errors are compared.
+
+        Both RMS errors are of the same law and the same trial; the first is the continuous-
+        time controller of ``rcopt simulate``, the second the sampled-data controller of the
+        package (the Python side of the C example) with the compiled-in u_l, which was learned
+        either in the sampled loop itself or in the simulation (:attr:`learning`).
+        """
         rel = (self.rms_sampled_rad - self.rms_continuous_rad) / self.rms_continuous_rad
         m = self.memory
         where = "package in memory" if self.out_dir is None else f"wrote {self.out_dir}"
-        return "\n".join([
+        if self.learning == "sampled":
+            how = (f"u_l learned by the {self.law} law in the sampled loop from u_l = 0, as "
+                   "rcopt_ilc_update learns on the target")
+        else:
+            how = f"u_l of trial {self.trial} of the {self.law} law in rcopt simulate"
+        lines = [
             f"{where} ({len(self.files)} files): controller of trial {self.trial}, "
-            f"{self.n_samples} samples",
+            f"{self.n_samples} samples, learning law {self.law}",
             f"RMS error trial {self.trial}: {self.rms_continuous_rad:.10g} rad (rcopt simulate, "
-            "continuous-time controller)",
+            f"continuous-time controller, {self.law} law)",
             f"RMS error trial {self.trial}: {self.rms_sampled_rad:.10g} rad (sampled-data "
-            f"controller, Python, u_l learned in the {self.learning} loop), {rel:+.3g} relative",
+            f"controller, Python, {how}), {rel:+.3g} relative",
+        ]
+        if self.law != "pd":
+            lines.append(
+                f"between trials: the {self.law} update runs on a host (it needs CasADi), the "
+                "target loads each new u_l with rcopt_set_feedforward (rcopt.learning.table, "
+                "./rcopt_example --u-l FILE; docs/codegen.md)"
+            )
+        lines.append(
             f"memory: tables {m.tables} B const, state {m.controller_state} B, step work "
-            f"{m.step_work} B (+ {m.step_locals} B of locals), learning buffers {m.learning} B",
-        ])
-
+            f"{m.step_work} B (+ {m.step_locals} B of locals), learning buffers {m.learning} B"
+        )
+        return "\n".join(lines)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -141,7 +170,7 @@ def build_package(
     *,
     iterations: int | None = None,
     reference: Any | None = None,
-    learning: str = "sampled",
+    learning: str | None = None,
     simulation: SimulationResult | None = None,
     duration_s: float | None = None,
     setup: TrialSetup | None = None,
@@ -149,9 +178,18 @@ def build_package(
     """Generate the C99 controller package of ``spec`` in memory.
 
     The package (see :mod:`rcopt.codegen`) has the learning input u_l of the last trial of an
-    ILC run compiled in. :func:`rcopt.simulation.simulate` runs that ILC with the
-    continuous-time controller (:attr:`CodegenResult.rms_continuous_rad`), unless its result
-    is passed as ``simulation``: then it is reused, not run again.
+    ILC run of the problem's learning law (``[ilc].law``) compiled in.
+    :func:`rcopt.simulation.simulate` runs that ILC with the continuous-time controller
+    (:attr:`CodegenResult.rms_continuous_rad`), unless its result is passed as
+    ``simulation``: then it is reused, not run again.
+
+    The PD law (``"pd"``) can also learn in the sampled-data loop itself, what its C update
+    ``rcopt_ilc_update`` does on the target (``learning="sampled"``, its default). A
+    model-based law (``"gradient"``, ``"norm-optimal"``) needs the model and CasADi for its
+    update, so it runs on a host, not in the package: its compiled-in u_l is that of its own
+    trials in the simulation (``learning="simulation"``, its default and its only choice),
+    and the target takes each later u_l through ``rcopt_set_feedforward``
+    (:mod:`rcopt.learning.table`; docs/codegen.md).
 
     Parameters
     ----------
@@ -162,12 +200,13 @@ def build_package(
         ``[ilc].iterations``, or the trials of ``simulation``.
     reference : callable or tuple, optional
         As for :func:`rcopt.simulation.simulate` (with ``simulation``: the reference it ran on).
-    learning : {"sampled", "simulation"}
-        Where the compiled-in u_l is learned: ``"sampled"`` (default) by the sampled-data loop
-        itself (:meth:`rcopt.sampled_loop.SampledDataLoop.run_trials` from u_l = 0, what
-        ``rcopt_ilc_update`` does on the target), ``"simulation"`` by
-        :func:`rcopt.simulation.simulate` (the continuous-time controller; that u_l fits the
-        sampled loop less well, see docs/codegen.md).
+    learning : {"sampled", "simulation"}, optional
+        Where the compiled-in u_l is learned: ``"sampled"`` by the sampled-data loop itself
+        with the PD law (:meth:`rcopt.sampled_loop.SampledDataLoop.run_trials` from u_l = 0,
+        what ``rcopt_ilc_update`` does on the target; the default for ``[ilc].law = "pd"``),
+        ``"simulation"`` by :func:`rcopt.simulation.simulate` with ``[ilc].law`` (the
+        continuous-time controller; that u_l fits the sampled loop less well, see
+        docs/codegen.md; the default, and the only choice, for a model-based law).
     simulation : SimulationResult, optional
         A finished ILC run of ``spec`` on ``reference`` (:func:`rcopt.pipeline.design` passes
         the best method's): its last trial's u_l and RMS error are used, nothing is simulated.
@@ -187,7 +226,8 @@ def build_package(
     ------
     InputError
         If ``simulation`` does not fit: another number of trials than ``iterations``, or
-        another sample grid than the trial's.
+        another sample grid than the trial's; or ``learning="sampled"`` with a model-based
+        ``[ilc].law``.
 
     Examples
     --------
@@ -201,8 +241,8 @@ def build_package(
     >>> sorted(pkg.files)[:3]
     ['CMakeLists.txt', 'Makefile', 'README.md']
     """
+    learn = _learning_for(spec, learning)
     loop = SampledDataLoop(spec, reference=reference, duration_s=duration_s, setup=setup)
-    learn = check_choice("learning", learning, ("sampled", "simulation"))
     N = loop.n_steps
     if simulation is None:
         n_trials = spec.ilc.iterations if iterations is None else int(
@@ -227,22 +267,43 @@ def build_package(
         )
     trial = sim.n_trials
     noise = loop.setup.noise(trial)  # the noise rcopt.simulation applied in that trial
+    law = spec.ilc.law
     if learn == "simulation":
+        # the law's own u_l of the trials the simulation reports (sim.last: trial n_trials)
         u_l = sim_u_l
         sampled = loop.run_trial(u_l, noise=noise)
+        described = sim.learning
     else:
         sampled = loop.run_trials(loop.law.initial_state(N + 1), trial, noise=noise)[-1]
         u_l = sampled.u_l
+        described = loop.law.describe_gains()
     v = loop.state_from_u_l(u_l)
-    texts, memory = _package_files(spec, loop, u_l, v, noise, trial, learn, sim_u_l)
+    texts, memory = _package_files(spec, loop, u_l, v, noise, trial, learn, sim_u_l,
+                                   law_description=described)
     files = {name: text.encode("utf-8") for name, text in texts.items()}
     result = CodegenResult(
         out_dir=None, files=tuple(sorted(files)), trial=trial,
         rms_continuous_rad=float(sim.rms_rad[-1]), rms_sampled_rad=sampled.rms_rad,
         n_samples=N + 1, memory=memory, loop=loop, v=v, noise=noise, learning=learn,
-        u_l_simulation=sim_u_l,
+        u_l_simulation=sim_u_l, law=law, law_description=described,
     )
     return CodegenPackage(files=files, result=result)
+
+
+def _learning_for(spec: ProblemSpec, learning: str | None) -> str:
+    """``learning`` checked against ``[ilc].law`` (None: that law's default)."""
+    law = spec.ilc.law
+    if learning is None:
+        return "sampled" if law == "pd" else "simulation"
+    learn = check_choice("learning", learning, ("sampled", "simulation"))
+    if learn == "sampled" and law != "pd":
+        raise InputError(
+            f'{spec.source}: [ilc].law = "{law}" with learning="sampled": the sampled-data '
+            "loop learns with the PD law only (rcopt_ilc_update, the update the target runs "
+            f'itself); expected learning="simulation" (the default for the {law} law: the u_l '
+            "of its own trials in rcopt simulate), or [ilc].law = \"pd\"."
+        )
+    return learn
 
 
 def write_package(
@@ -252,7 +313,7 @@ def write_package(
     iterations: int | None = None,
     force: bool = False,
     reference: Any | None = None,
-    learning: str = "sampled",
+    learning: str | None = None,
     simulation: SimulationResult | None = None,
     duration_s: float | None = None,
     setup: TrialSetup | None = None,
@@ -299,6 +360,8 @@ def _package_files(
     trial: int,
     learn_where: str = "sampled",
     u_l_simulation: np.ndarray | None = None,
+    *,
+    law_description: str | None = None,
 ) -> tuple[dict[str, str], PackageMemory]:
     """The package's files (name -> text) and its memory numbers."""
     from rcopt import __version__
@@ -307,6 +370,7 @@ def _package_files(
     N = loop.n_steps
     fns = loop.functions
     ctl = [fns["step"], fns["observer_init"]] + ([fns["ilc_scale"]] if "ilc_scale" in fns else [])
+    ctl.append(observer_estimate_function(spec))
     ctl_c, ctl_h = _generate(ctl, "rcopt_controller_casadi")
     sim_fn, _ = simulation_step_function(spec)
     plant_c, plant_h = _generate([fns["plant"], sim_fn], "rcopt_plant_casadi")
@@ -316,6 +380,7 @@ def _package_files(
     u_sim = u_l if u_l_simulation is None else u_l_simulation
     step = _work_sizes(ctl_c, "rcopt_ctl_step")
     init = _work_sizes(ctl_c, "rcopt_obs_init")
+    estimate = _work_sizes(ctl_c, "rcopt_obs_estimate")
     plant = _work_sizes(plant_c, "rcopt_plant_rk4")
     scale = _work_sizes(ctl_c, "rcopt_ilc_scale") if "ilc_scale" in fns else None
     locals_step = len(set(re.findall(r"\ba(\d+)\b", _function_body(ctl_c, fns["step"]))))
@@ -338,7 +403,8 @@ def _package_files(
     )
     q_pole = q_filter_pole(spec.ilc.q_filter_cutoff_hz, loop.sample_time_s) if q_filter else 0.0
     sizes: dict[str, Any] = {}
-    for tag, sz in (("step", step), ("init", init), ("scale", scale or step)):
+    for tag, sz in (("step", step), ("init", init), ("scale", scale or step),
+                    ("est", estimate)):
         sizes.update({
             f"{tag}_sz_arg": alloc(sz["sz_arg"]), f"{tag}_sz_res": alloc(sz["sz_res"]),
             f"{tag}_sz_iw_alloc": alloc(sz["sz_iw"]), f"{tag}_sz_w_alloc": alloc(sz["sz_w"]),
@@ -388,10 +454,26 @@ def _package_files(
         step_locals=8 * locals_step,
         learning=4 * table_b + 8 * ilc_work,
     )
+    law = spec.ilc.law
+    pd = loop.law.describe_gains()
+    if law == "pd":
+        between = ("Between trials `rcopt_ilc_update` runs this anticipatory PD law on the "
+                   f"target (rcopt docs/formulation.md §3; {pd}).")
+    else:
+        between = (f"Between trials the {_LAW_NAMES[law]} update needs the model and CasADi: "
+                   "it runs on a host, on the trial's measurements (e, de, u_l and the "
+                   "observer's tau_hat), and the target loads each new u_l with "
+                   "`rcopt_set_feedforward` (below; rcopt docs/codegen.md). "
+                   "`rcopt_ilc_update` in this package is not that law: it is the paper's "
+                   f"anticipatory PD law with the file's `[ilc]` gains ({pd}).")
     readme = _template("README.md").substitute(
         common, observer=spec.observer.effective_form,
-        h=repr(loop.sample_time_s), n_samples=N + 1, n=n, trial=trial,
-        learning=loop.law.describe_gains(), casadi=ca.__version__, learn_where=learn_where,
+        h=repr(loop.sample_time_s), n_samples=N + 1, n=n, trial=trial, law=law,
+        law_name=_LAW_NAMES[law], law_description=law_description or pd, between=between,
+        casadi=ca.__version__, learn_where=(
+            "sampled-data loop of this package, from u_l = 0, as `rcopt_ilc_update` learns on "
+            "the target" if learn_where == "sampled" else
+            "continuous-time loop of `rcopt simulate`, in the trials it reports"),
         scale_name=", `rcopt_ilc_scale`" if scale else "", tables_b=memory.tables,
         state_b=8 * n_obs, tau_b=8 * n, work_b=memory.step_work, locals=locals_step,
         learning_b=memory.learning,
