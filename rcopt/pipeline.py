@@ -559,7 +559,7 @@ def _run_codegen(spec: ProblemSpec, best: MethodResult, setup: TrialSetup) -> Co
     """The C package of ``best``, from its own trials, compiled and checked as ``rcopt codegen``
     does; its files are kept in memory (the report writes them)."""
     t0 = time.perf_counter()
-    what = f"the C99 package of the {best.method} design"
+    what = f"the C99 package of the {best.method} design (u_l of its {spec.ilc.law} law)"
     try:
         # reuse, not recompute: the best method's reference and its last trial's u_l
         package = build_package(spec, setup=setup, simulation=best.simulation,

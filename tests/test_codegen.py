@@ -460,6 +460,7 @@ def test_model_based_package_carries_that_laws_u_l(spec_no, no_sim, no_package, 
     data = (res.out_dir / "rcopt_controller_data.c").read_text()
     u_table = _c_table(data, "rcopt_u_l_table").reshape(no_sim.last.u_l.shape)
     np.testing.assert_allclose(u_table, no_sim.last.u_l, rtol=1e-15, atol=1e-13)
+    np.testing.assert_array_equal(res.u_l, no_sim.last.u_l)
     assert res.rms_continuous_rad == no_sim.rms_rad[-1]
     # the sampled RMS is that of the same u_l in the package's sampled-data loop
     assert res.rms_sampled_rad == res.loop.run_trial(no_sim.last.u_l).rms_rad
@@ -472,6 +473,21 @@ def test_model_based_package_carries_that_laws_u_l(spec_no, no_sim, no_package, 
                                          r'"sampled".*expected learning="simulation"'):
         cg.build_package(spec_no, simulation=no_sim, learning="sampled")
     assert package.law == "pd" and package.learning == "sampled"  # the PD default as before
+
+
+def test_design_codegen_stage_names_the_law(spec_no, no_sim, no_package):
+    """`rcopt design`'s codegen stage: the package of the best method's own trials (not
+    simulated again) carries the law's u_l, and its one-line message names the law."""
+    from types import SimpleNamespace
+
+    from rcopt.pipeline import _run_codegen
+
+    best = SimpleNamespace(method="quintic", simulation=no_sim)
+    outcome = _run_codegen(spec_no, best, no_package.loop.setup)
+    assert "(u_l of its norm-optimal law)" in outcome.message
+    assert outcome.files["rcopt_controller_data.c"] == (
+        no_package.out_dir / "rcopt_controller_data.c").read_bytes()
+    assert outcome.status in ("checked", "not compiled"), outcome.message
 
 
 def test_model_based_readme_and_summary_name_the_law(no_package, package):
@@ -582,6 +598,23 @@ def test_host_loop_with_the_norm_optimal_law_learns_on_the_target(no_package, no
     assert host.rms_rad[0] == pytest.approx(no_package.rms_sampled_rad, rel=cg.CHECK_RTOL)
     assert host.rms_rad[1] < 0.05 * host.rms_rad[0]
     assert host.rms_rad[2] < 1e-7
+
+
+@pytest.mark.slow  # a norm-optimal package of 3 trials and 3 host updates (about 20 s)
+@needs_cc
+def test_docs_host_loop_example_runs(tmp_path):
+    """The Python block of docs/codegen.md's "A model-based law on the target" runs and
+    prints what the doc says: the deployed trial falls below 1e-7 rad by trial 3."""
+    import sys
+
+    text = (ROOT / "docs" / "codegen.md").read_text()
+    section = text[text.index("## A model-based law on the target"):]
+    block = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    done = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rms = [float(x) for x in re.findall(r"RMS error (\S+) rad", done.stdout)]
+    assert len(rms) == 3 and rms[2] < 1e-7 < rms[0]
 
 
 def test_doctests():

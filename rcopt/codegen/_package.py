@@ -93,6 +93,9 @@ class CodegenResult:
     of the law that learned the compiled-in u_l)."""
     u_l_simulation: np.ndarray = field(repr=False)
     """u_l of the trial in rcopt.simulation (the example's ``--continuous`` check uses it)."""
+    u_l: np.ndarray | None = field(default=None, repr=False)
+    """The compiled-in u_l (``rcopt_u_l_table``), shape (N + 1, n_joints), N m: where a
+    host-side law continues from (:func:`rcopt.learning.table.state_of_table`)."""
     n_samples: int
     """N + 1."""
     memory: PackageMemory
@@ -285,7 +288,7 @@ def build_package(
         out_dir=None, files=tuple(sorted(files)), trial=trial,
         rms_continuous_rad=float(sim.rms_rad[-1]), rms_sampled_rad=sampled.rms_rad,
         n_samples=N + 1, memory=memory, loop=loop, v=v, noise=noise, learning=learn,
-        u_l_simulation=sim_u_l, law=law, law_description=described,
+        u_l_simulation=sim_u_l, law=law, law_description=described, u_l=u_l,
     )
     return CodegenPackage(files=files, result=result)
 
