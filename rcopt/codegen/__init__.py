@@ -8,11 +8,14 @@ sample); its named casadi Functions become C here. The package holds:
   ``rcopt_ctl_step`` (gains, h and saturation compiled in), called by a thin hand-written C99
   wrapper that looks up row k of the tables;
 - the tables: reference :math:`q_r, \dot q_r, \ddot q_r` at the samples and the learned
-  feed-forward :math:`u_l` of a finished ILC run (compiled in as ``const`` data; another
-  :math:`u_l` can be set at run time with ``rcopt_set_feedforward``);
-- ``rcopt_ilc_update``: the anticipatory learning law of :mod:`rcopt.ilc` (formulation.md §3)
-between
-  trials on the target, with the shift Delta and, if configured, the zero-phase Q-filter;
+  feed-forward :math:`u_l` of a finished ILC run of the file's ``[ilc].law`` (compiled in as
+  ``const`` data; another :math:`u_l` can be set at run time with ``rcopt_set_feedforward``,
+  from a table file of :mod:`rcopt.learning.table`);
+- ``rcopt_ilc_update``: the anticipatory PD law of :mod:`rcopt.ilc` (formulation.md §3)
+  between trials on the target, with the shift Delta and, if configured, the zero-phase
+  Q-filter; a model-based law (gradient, norm-optimal) updates on a host instead, from the
+  trial's e, de, u_l and tau_hat (``rcopt_observer_estimate``), and the target loads its
+  next u_l (:func:`learn_on_host` runs that loop with the example as the target);
 - the true plant of the problem as generated C (RK4 at h with the torque held) and an example
   ``main.c`` that runs trials against it and prints the RMS error; ``main --bench`` times the
   controller step. To compare with ``rcopt simulate`` exactly, the package also carries
@@ -27,7 +30,8 @@ Layout of this package: ``_package.py`` assembles the files in memory (:func:`bu
 from the templates in ``templates/`` (real C, Make, CMake and Markdown files, package data) and
 the C that ``_cgen.py`` has CasADi generate; ``_functions.py`` holds the casadi Function only the
 package carries (rcopt.simulation's RK4 step); ``_build.py`` builds, runs and checks the example
-(:func:`build_example`, :func:`run_example`, :func:`check_example`).
+(:func:`build_example`, :func:`run_example`, :func:`check_example`) and runs the host loop of
+a learning law against it (:func:`learn_on_host`, :class:`HostLearning`).
 
 Examples
 --------
