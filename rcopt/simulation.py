@@ -95,6 +95,8 @@ __all__ = [
     "SimulationResult",
     "error_floor",
     "still_falling",
+    "floor_trend",
+    "FloorTrend",
     "learning_law",
     "simulate",
     "write_simulation",
@@ -856,8 +858,7 @@ class SimulationResult:
             "error_floor_definition": (
                 f"median RMS error of the last {FLOOR_FRACTION:.0%} of the trials; floor_trial: "
                 f"first trial with RMS <= {1 + FLOOR_WITHIN:g} x floor; floor_reached: false "
-                "when the RMS error fell at each of those trials and by more than "
-                f"{FLOOR_WITHIN:.0%} over them (still falling)"
+                f"{STILL_FALLING_DEFINITION}"
             ),
         }
 
@@ -891,18 +892,24 @@ class SimulationResult:
             return (f"error floor {self.error_floor_rad:.4g} rad (median of the last "
                     f"{FLOOR_FRACTION:.0%} of trials), "
                     f"reached within {FLOOR_WITHIN:.0%} at trial {self.floor_trial}")
-        k = _floor_tail(self.n_trials)
-        drop = 1.0 - self.rms_rad[-1] / self.rms_rad[-k - 1]
-        fell = (f"fell by {drop:.0%} in the last trial" if k == 1 else
-                f"fell at each of the last {k} trials, by {drop:.0%} in all")
-        return (f"error floor not reached (still falling: the RMS error {fell}; median of the "
-                f"last {FLOOR_FRACTION:.0%} of trials {self.error_floor_rad:.4g} rad)")
+        return (f"error floor not reached (still falling: {floor_trend(self.rms_rad).line()}; "
+                f"median of the last {FLOOR_FRACTION:.0%} of trials "
+                f"{self.error_floor_rad:.4g} rad)")
 
 
 #: Share of the last trials whose median RMS error is the error floor.
 FLOOR_FRACTION = 0.2
 #: Relative band around the floor that counts as settled.
 FLOOR_WITHIN = 0.1
+#: Standard errors by which the trend of the floor's trials must fall to be called falling
+#: (:func:`still_falling`).
+FLOOR_TREND_T = 3.0
+#: What floor_reached = false means (metrics.json's error_floor_definition).
+STILL_FALLING_DEFINITION = (
+    f"when the least-squares trend of log RMS over those trials and the one before them fell "
+    f"by more than {FLOOR_WITHIN:.0%} and by more than {FLOOR_TREND_T:g} standard errors "
+    "(still falling)"
+)
 
 
 def error_floor(
@@ -964,17 +971,113 @@ def _floor_tail(n: int, fraction: float = FLOOR_FRACTION) -> int:
     return max(1, int(np.ceil(fraction * n - 1e-9)))
 
 
+@dataclass(frozen=True, kw_only=True)
+class FloorTrend:
+    r"""The least-squares trend of :math:`\ln e_i` over the floor's trials
+    (:func:`floor_trend`), the quantity :func:`still_falling` tests."""
+
+    trials: int
+    """m = k + 1: the floor's k trials and the one before them."""
+    fall: float
+    r"""The fitted fall over them, :math:`1 - e^{s (m - 1)}` (0.1: the trend fell 10 %)."""
+    t_stat: float
+    r"""The fitted slope over its standard error, :math:`s / \sigma_s` (negative: a fall);
+    -inf when the points lie on the line (two trials, an exactly geometric fall)."""
+
+    def line(self) -> str:
+        """The trend in words, for a summary line.
+
+        Examples
+        --------
+        >>> FloorTrend(trials=17, fall=0.098, t_stat=-13.2).line()[19:]
+        '9.8% over the last 17 trials (least-squares trend, 13.2 standard errors)'
+        """
+        how = ("" if np.isinf(self.t_stat) else
+               f" (least-squares trend, {abs(self.t_stat):.1f} standard errors)")
+        last = "in the last trial" if self.trials == 2 else f"over the last {self.trials} trials"
+        return f"the RMS error fell {self.fall:.1%} {last}{how}"
+
+
+def floor_trend(rms: Any, *, fraction: float = FLOOR_FRACTION) -> FloorTrend | None:
+    r"""The trend of the RMS error over the trials :func:`error_floor` takes its median of.
+
+    With :math:`k = \lceil f n \rceil` (at most n - 1) the floor's trials and the trial before
+    them, :math:`m = k + 1` points, the least-squares line through
+    :math:`(i, \ln e_i)`, :math:`i = n - k, \dots, n`:
+
+    .. math::
+
+        s = \frac{\sum_i (i - \bar\imath) \ln e_i}{\sum_i (i - \bar\imath)^2}, \qquad
+        \sigma_s^2 = \frac{\sum_i r_i^2 / (m - 2)}{\sum_i (i - \bar\imath)^2}
+
+    (:math:`r_i` the residuals). The logarithm makes the trend a relative fall per trial,
+    the scale of the band, and the scatter of a settled noisy run roughly constant.
+
+    Parameters
+    ----------
+    rms : array_like, shape (n_trials,)
+        RMS error per trial, rad.
+    fraction : float
+        f of :func:`error_floor`.
+
+    Returns
+    -------
+    FloorTrend or None
+        None for fewer than two trials, or when one of the m trials is not finite or not
+        positive (there is no trend of the logarithm).
+
+    Examples
+    --------
+    >>> tr = floor_trend(0.5 ** np.arange(10.0))  # halves every trial
+    >>> tr.trials, round(tr.fall, 12), tr.t_stat
+    (3, 0.75, -inf)
+    """
+    e = np.asarray(rms, dtype=float).ravel()
+    f = check_scalar("fraction", fraction, positive=True)
+    if e.size < 2:
+        return None
+    k = min(_floor_tail(e.size, f), e.size - 1)
+    window = e[-k - 1 :]
+    if not np.all(np.isfinite(window) & (window > 0)):
+        return None
+    x = np.arange(k + 1, dtype=float) - 0.5 * k
+    y = np.log(window)
+    sxx = float(x @ x)
+    slope = float(x @ y) / sxx
+    resid = y - y.mean() - slope * x
+    var = float(resid @ resid) / (k - 1) if k > 1 else 0.0  # two points: no scatter
+    se = np.sqrt(var / sxx)
+    t = slope / se if se > 0 else -np.inf if slope < 0 else (np.inf if slope > 0 else 0.0)
+    return FloorTrend(trials=k + 1, fall=float(1.0 - np.exp(slope * k)), t_stat=float(t))
+
+
 def still_falling(
-    rms: Any, *, fraction: float = FLOOR_FRACTION, within: float = FLOOR_WITHIN
+    rms: Any, *, fraction: float = FLOOR_FRACTION, within: float = FLOOR_WITHIN,
+    standard_errors: float = FLOOR_TREND_T,
 ) -> bool:
     r"""Whether the RMS error is still falling where :func:`error_floor` takes its median.
 
-    With :math:`k = \lceil f n \rceil` (at least 1) the floor's trials, the error is still
-    falling when it fell at each of them, :math:`e_{n-k} > e_{n-k+1} > \dots > e_n`, and by more
-    than the band over them, :math:`e_n < e_{n-k} / (1 + w)`: then the median of the last
-    trials lies above where the error is going, and no floor is claimed. A settled run
-    (whose error stays within the band, or fluctuates under noise) is not falling; a single
-    trial is not either (there is nothing to compare).
+    The error is still falling when the least-squares trend of :math:`\ln e_i` over the
+    floor's trials and the one before them (:func:`floor_trend`, slope s per trial over
+    m = k + 1 trials) fell by more than the band, and by more than its scatter explains:
+
+    .. math::
+
+        e^{-s (m - 1)} > 1 + w \quad\text{and}\quad s / \sigma_s < -t
+
+    Then the median of the last trials lies above where the error is going, and no floor
+    is claimed. The trend, not the end points: under noise a settled run's RMS error
+    fluctuates from trial to trial (painting_real: by about +-6 %), and a run still falling
+    slowly does not fall at every trial, so neither "fell at each trial" nor "last over
+    first" tells the two apart. The first test ties the verdict to the band: a trend that
+    falls by less than w over the floor's trials moves the median by less than about w/2.
+    The second ties it to the scatter: for a settled run whose scatter is independent from
+    trial to trial, :math:`s / \sigma_s` is Student's t with m - 2 degrees of freedom, below
+    -3 with probability 0.45 % at the 15 of an 80-trial run (below -2: 3 %), so a settled
+    run whose scatter happens to line up as a fall is rarely called falling. With no
+    scatter (two trials, an exactly geometric fall) the second test holds for any fall. A
+    single trial is not falling (there is nothing to compare), nor is a run whose last
+    trials are not finite or not positive.
 
     Parameters
     ----------
@@ -982,6 +1085,8 @@ def still_falling(
         RMS error per trial, rad.
     fraction, within : float
         f and w of :func:`error_floor`.
+    standard_errors : float
+        t, how many standard errors the trend's fall must be.
 
     Returns
     -------
@@ -994,14 +1099,12 @@ def still_falling(
     >>> still_falling([1.0, 0.5])  # two trials: the second halved the error
     True
     """
-    e = np.asarray(rms, dtype=float).ravel()
-    f = check_scalar("fraction", fraction, positive=True)
     w = check_scalar("within", within, nonnegative=True)
-    if e.size < 2 or not np.all(np.isfinite(e)):
+    t = check_scalar("standard_errors", standard_errors, nonnegative=True)
+    trend = floor_trend(rms, fraction=fraction)
+    if trend is None:
         return False
-    k = min(_floor_tail(e.size, f), e.size - 1)
-    window = e[-k - 1 :]
-    return bool(np.all(np.diff(window) < 0) and window[-1] < window[0] / (1.0 + w))
+    return bool(trend.fall > w / (1.0 + w) and trend.t_stat < -t)
 
 
 # --------------------------------------------------------------------------------------------
