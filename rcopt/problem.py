@@ -593,7 +593,8 @@ class IlcSpec:
         "q_filter_cutoff_hz); 'gradient' steepest descent on the exact adjoint of the model's "
         "closed loop (step_fraction, norm_iterations, step_rule, preconditioner, "
         "preconditioner_weight, adjoint_around); 'norm-optimal' the Amann-Owens update on "
-        "the model's linearisation around the last trial, by a Riccati sweep (weight_error, "
+        "the model's linearisation around the first trial (linearised once, at the first "
+        "update; later updates reuse its Riccati gains), by a Riccati sweep (weight_error, "
         "weight_input_change, weight_input, relaxation). See docs/learning.md.",
         "pd",
         choices=LAWS,

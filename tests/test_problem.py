@@ -442,3 +442,21 @@ def test_a_boolean_in_an_error_is_spelt_as_toml_spells_it(tmp_path, written, sho
         load_problem(path)
     assert f"[robot].gravity = {shown};" in str(info.value)
     assert "True" not in str(info.value)
+
+
+def test_norm_optimal_law_key_says_where_it_linearises():
+    """The [ilc].law help and its row in docs/problem-format.md say what the law does by
+    default (rcopt.learning.NormOptimalILC, relinearise_every = None): it linearises the model
+    once, around the first trial, not around the last trial."""
+    import dataclasses
+
+    from rcopt.learning import NormOptimalILC
+
+    defaults = {f.name: f.default for f in dataclasses.fields(NormOptimalILC)}
+    assert defaults["relinearise_every"] is None  # the default the wording describes
+    help_text = {key: meaning for key, _u, meaning, _d in field_table(section_classes()["ilc"])}
+    doc = (ROOT / "docs" / "problem-format.md").read_text()
+    row = next(line for line in doc.splitlines() if line.startswith("| `law` |"))
+    for text in (help_text["law"], row):
+        assert "around the first trial" in text and "last trial" not in text, text
+        assert "linearised once, at the first update" in text, text
