@@ -643,7 +643,8 @@ def _law_sections(result: DesignResult) -> list[_Section]:
             "time of one learning update between trials on this machine; trial: mean wall time "
             "of one plant trial (compiled rollout and metrics); build: compiling the "
             "law's trial map and solver (cached on disk). Every number: laws.json; "
-            "docs/learning.md explains the laws.",
+            "docs/learning.md explains the laws (its tables run them on rcopt simulate's "
+            "reference, the file's first method, not on this one: their trials differ).",
         ), note=True),
     ]
 

@@ -50,6 +50,16 @@ def _table(cols, rows) -> str:
     return "\n".join(lines)
 
 
+def _floor(res) -> str:
+    """The error floor as the laws table writes it: marked "(still falling)" where the run had
+    not settled (:func:`rcopt.simulation.still_falling`)."""
+    return f"{res.error_floor_rad:.3g}{_falling(res)}"
+
+
+def _falling(res) -> str:
+    return "" if res.floor_reached else " (still falling)"
+
+
 def _with_ilc(spec, **changes):
     return dataclasses.replace(spec, ilc=dataclasses.replace(spec.ilc, **changes))
 
@@ -165,7 +175,7 @@ def weight_study(trials: int) -> str:
                        progress=False)
         rows.append((f"{r:g}", *(f"{res.rms_rad[k - 1]:.3g}" if k <= res.n_trials else "-"
                                  for k in (2, 5, 10, 20)),
-                     f"{res.rms_rad[-1]:.3g}", f"{res.error_floor_rad:.3g}"))
+                     f"{res.rms_rad[-1]:.3g}", _floor(res)))
     sigma = non_repeating_rms(spec)
     return (_table(("weight_input_change", "trial 2", "trial 5", "trial 10", "trial 20",
                     f"trial {trials}", "floor"), rows)
@@ -205,7 +215,7 @@ def relaxation_study(trials: int, fractions=(1.0, 0.5, 0.3, 0.15, 0.1, 0.05),
         r_real, r_ideal = runs
         rows.append((label, *(f"{r_real.rms_rad[k - 1]:.3g}" if k <= r_real.n_trials else "-"
                               for k in (2, 5, 10, 20)),
-                     f"{r_real.rms_rad[-1]:.3g}", f"{r_real.error_floor_rad:.3g}",
+                     f"{r_real.rms_rad[-1]:.3g}", _floor(r_real),
                      f"{sigma * np.sqrt(2.0 / (2.0 - g_last)):.3g}",
                      str(trials_to(r_ideal.rms_rad, target) or "-"),
                      f"{r_ideal.rms_rad[-1]:.3g}"))
@@ -296,8 +306,9 @@ def main() -> None:
                 floor = run.simulation.error_floor_rad
                 print(f"{name}: first trial at or below the PD law's trial-{args.trials} error "
                       f"{target:.3g} rad: {trials_to(run.simulation.rms_rad, target)}; floor "
-                      f"{floor:.4g} rad, {floor / pd.error_floor_rad:.4f} of the PD law's "
-                      f"{pd.error_floor_rad:.4g} rad")
+                      f"{floor:.4g} rad{_falling(run.simulation)}, "
+                      f"{floor / pd.error_floor_rad:.4f} of the PD law's "
+                      f"{pd.error_floor_rad:.4g} rad{_falling(pd)}")
     print("\n### norm-optimal weights on painting_real\n", flush=True)
     print(weight_study(args.trials), flush=True)
     print("\n### norm-optimal step fraction\n", flush=True)
