@@ -990,11 +990,12 @@ class FloorTrend:
         Examples
         --------
         >>> FloorTrend(trials=17, fall=0.098, t_stat=-13.2).line()[19:]
-        '9.8% over the last 17 trials (least-squares trend, 13.2 standard errors)'
+        '9.8% over the last 16 trials (least-squares trend, 13.2 standard errors)'
         """
         how = ("" if np.isinf(self.t_stat) else
                f" (least-squares trend, {abs(self.t_stat):.1f} standard errors)")
-        last = "in the last trial" if self.trials == 2 else f"over the last {self.trials} trials"
+        k = self.trials - 1  # the trials it fell over: the floor's, from the one before them
+        last = "in the last trial" if k == 1 else f"over the last {k} trials"
         return f"the RMS error fell {self.fall:.1%} {last}{how}"
 
 
