@@ -32,7 +32,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 from rcopt import _interrupt
 from rcopt._heartbeat import Heartbeat
@@ -60,6 +60,9 @@ def resolve_task(task: str) -> Path:
     """
     from rcopt.problem import resolve_task as _resolve
 
+    if not task.strip():  # it read as the current folder ('.: cannot be read')
+        raise ProblemFileError(f"--task {task!r}: an empty name; expected a shipped task's name "
+                               "(see `rcopt tasks`) or the path to a TOML problem file.")
     try:
         return _resolve(task)
     except ProblemFileError as err:
@@ -67,10 +70,14 @@ def resolve_task(task: str) -> Path:
 
 
 def _load(args: argparse.Namespace) -> ProblemSpec:
-    """Load and validate ``--task``."""
+    """Load and validate ``--task``; a designed Q-filter cutoff is designed here, once."""
     from rcopt.problem import load_problem
+    from rcopt.q_filter import resolve_q_filter
 
-    return load_problem(resolve_task(args.task))
+    spec, choice = resolve_q_filter(load_problem(resolve_task(args.task)))
+    if choice is not None:
+        print(choice.reason, file=sys.stderr)
+    return spec
 
 
 def _preflight(spec: ProblemSpec, command: str) -> None:
@@ -114,11 +121,22 @@ def _check_study_out(out: str | Path) -> Path:
     return path
 
 
-def _check_count(flag: str, value: int | None, minimum: int = 1) -> None:
-    """A count flag (``--iterations``, ``--workers``): a whole number >= ``minimum``, checked at
-    once."""
-    if value is not None and value < minimum:
-        raise InputError(f"{flag} = {value}; expected a whole number >= {minimum}.")
+def _count(minimum: int = 1) -> Callable[[str], int]:
+    """The ``type`` of a count flag (``--iterations``, ``--samples``, ``--workers``): a whole
+    number >= ``minimum``, refused while the command line is parsed, in one line
+    (:meth:`_Parser.error`) that names the flag, the value and what was expected."""
+
+    def whole_number(text: str) -> int:
+        expected = f"expected a whole number >= {minimum}."
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"= {text!r}; {expected}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"= {value}; {expected}")
+        return value
+
+    return whole_number
 
 
 def _parse_methods(text: str | None) -> list[str] | None:
@@ -229,7 +247,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
 def _add_simulate(p: argparse.ArgumentParser) -> None:
     _add_task(p)
     p.add_argument(
-        "--iterations", type=int, metavar="N", help="number of trials (default: [ilc].iterations)"
+        "--iterations", type=_count(), metavar="N",
+        help="number of trials (default: [ilc].iterations)"
     )
     p.add_argument(
         "--out",
@@ -237,18 +256,23 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
         help="write metrics.json and last_trial.csv into this new (or empty) folder",
     )
     _add_force(p)
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--no-progress", action="store_true",
+                   help="hide the progress bar (on a terminal) or the 'still running' line "
+                        "(elsewhere)")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    _check_count("--iterations", args.iterations)
     spec = _load(args)
     if args.out is not None:
         _check_out(args.out, force=args.force)
     _preflight(spec, "simulate")
     from rcopt.simulation import simulate, write_simulation
 
-    result = simulate(spec, iterations=args.iterations, progress=not args.no_progress)
+    # the bar shows on a terminal only: elsewhere (a log, CI) a line every DESIGN_HEARTBEAT_S
+    quiet = args.no_progress or (hasattr(sys.stderr, "isatty") and sys.stderr.isatty())
+    with Heartbeat("rcopt simulate: ... still running", f" (trials of {spec.source.name})",
+                   None if quiet else DESIGN_HEARTBEAT_S):
+        result = simulate(spec, iterations=args.iterations, progress=not args.no_progress)
     _interrupt.raise_if_interrupted()
     print(result.summary())
     if args.out is not None:
@@ -296,6 +320,9 @@ def _add_verify(p: argparse.ArgumentParser) -> None:
         "trial's own size N (Lanczos, a lower bound; 4-10 s on painting) beside the proven "
         "long-horizon symbol",
     )
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress lines on stderr (the start line of --scope set and the "
+                        "'still certifying' line of long work); stdout is the same")
 
 
 def _add_scope(p: argparse.ArgumentParser) -> None:
@@ -309,7 +336,8 @@ def _add_scope(p: argparse.ArgumentParser) -> None:
 
 
 #: Seconds between two "still running" lines of a long rcopt design stage on stderr (a URDF
-#: arm's simulation or codegen takes tens of seconds; painting's stages a few: no line).
+#: arm's simulation or codegen takes tens of seconds; painting's stages a few: no line), and of
+#: rcopt codegen's and (off a terminal, without its bar) rcopt simulate's long work.
 DESIGN_HEARTBEAT_S = 15.0
 #: Seconds between two of rcopt verify's "still certifying" lines on stderr (a set-scope or a
 #: URDF arm's certificate takes minutes; a planar file's a few seconds: no line).
@@ -353,10 +381,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from rcopt.certificate import certify_problem, certify_urdf, write_verification
 
     what = _VERIFY_SCOPES[args.scope]
-    if args.scope == "set":  # minutes: say so before the work (the heartbeat follows)
+    if args.scope == "set" and not args.quiet:  # minutes: say so first (the heartbeat follows)
         print(f"rcopt verify: certifying {what} of {spec.source} (the set's LMIs take minutes "
               "on 2 cores) ...", file=sys.stderr, flush=True)
-    with Heartbeat("rcopt verify: ... still certifying", f" ({what})", VERIFY_HEARTBEAT_S):
+    with Heartbeat("rcopt verify: ... still certifying", f" ({what})",
+                   None if args.quiet else VERIFY_HEARTBEAT_S):
         if spec.robot.is_urdf:  # over the URDF's or the task's joint box (docs/stability.md §7)
             box = None
             if args.box == "task":
@@ -405,7 +434,8 @@ def _add_design(p: argparse.ArgumentParser) -> None:
         help="control-point placement (default: [trajectory].placement)",
     )
     p.add_argument(
-        "--iterations", type=int, metavar="N", help="trials per method (default: [ilc].iterations)"
+        "--iterations", type=_count(), metavar="N",
+        help="trials per method (default: [ilc].iterations)"
     )
     p.add_argument("--no-codegen", action="store_true", help="skip the C code generation")
     p.add_argument(
@@ -421,7 +451,9 @@ def _add_design(p: argparse.ArgumentParser) -> None:
     )
     _add_force(p)
     p.add_argument(
-        "--quiet", action="store_true", help="no stage lines on stderr; print only the summary"
+        "--quiet", action="store_true",
+        help="no stage or progress lines on stderr (a stage's or IPOPT's 'still running' "
+        "line); print only the summary"
     )
     _add_scope(p)
 
@@ -442,7 +474,6 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 
 def _design_with(args: argparse.Namespace, worker: Worker) -> int:
-    _check_count("--iterations", args.iterations)
     methods = _parse_methods(args.methods)
     spec = _load(args)
     _require_scope(spec, args.scope)
@@ -522,25 +553,30 @@ def _add_codegen(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="the package folder to write")
     p.add_argument(
         "--iterations",
-        type=int,
+        type=_count(),
         metavar="N",
         help="compile in the u_l of trial N of the ILC run (default: [ilc].iterations)",
     )
     _add_force(p)
+    p.add_argument("--quiet", action="store_true",
+                   help="no 'still running' line on stderr during long work; stdout is the same")
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
-    _check_count("--iterations", args.iterations)
     spec = _load(args)
     _check_out(args.out, force=args.force)
     _preflight(spec, "codegen")
     from rcopt.codegen import check_example, require_compiler, write_package
 
     require_compiler()
-    result = write_package(spec, args.out, iterations=args.iterations, force=args.force)
+    every = None if args.quiet else DESIGN_HEARTBEAT_S
+    with Heartbeat("rcopt codegen: ... still running", " (the learning trials, the C package "
+                   "and its compilation)", every):
+        result = write_package(spec, args.out, iterations=args.iterations, force=args.force)
     _interrupt.raise_if_interrupted()
     print(result.summary())
-    rel_sampled, rel_continuous = check_example(result)
+    with Heartbeat("rcopt codegen: ... still running", " (the C example against Python)", every):
+        rel_sampled, rel_continuous = check_example(result)
     _interrupt.raise_if_interrupted()
     print(f"C example: sampled-data trial agrees with the Python loop to {rel_sampled:.2g}, "
           f"--continuous with rcopt simulate to {rel_continuous:.2g} relative")
@@ -549,41 +585,46 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 def _add_sweep(p: argparse.ArgumentParser) -> None:
     _add_task(p)
-    p.add_argument("--samples", type=int, required=True, metavar="N",
+    p.add_argument("--samples", type=_count(), required=True, metavar="N",
                    help="quasi-random samples of the file's [uncertainty] set")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a running Dask scheduler (tcp://host:8786); default: a local cluster")
-    p.add_argument("--workers", type=int, metavar="K",
+    p.add_argument("--workers", type=_count(), metavar="K",
                    help="local worker processes (default: one per core)")
-    p.add_argument("--iterations", type=int, metavar="N",
+    p.add_argument("--iterations", type=_count(), metavar="N",
                    help="trials per sample (default: [ilc].iterations)")
     p.add_argument("--out", metavar="DIR",
                    help="the study folder (default: sweep-<task>); a rerun resumes it")
-    p.add_argument("--search-starts", type=int, metavar="K", default=1,
+    p.add_argument("--search-starts", type=_count(0), metavar="K", default=1,
                    help="worst samples the worst-case search starts from (default 1; 0: no "
                         "search)")
-    p.add_argument("--search-rounds", type=int, metavar="R", default=3,
+    p.add_argument("--search-rounds", type=_count(0), metavar="R", default=3,
                    help="pattern-search rounds from each start, 2 d evaluations each "
                         "(default 3; 0: no search)")
     p.add_argument("--force", action="store_true", help="discard an earlier study in --out")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress lines on stderr (the cluster's start, samples and search "
+                        "evaluations done, rate, time left); stdout is the same")
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from rcopt.sweep import SweepSettings, require_set, run_sweep, write_sweep_outputs
 
-    _check_count("--samples", args.samples)
-    for flag in ("--search-starts", "--search-rounds"):
-        _check_count(flag, getattr(args, flag[2:].replace("-", "_")), minimum=0)
-    _check_count("--iterations", args.iterations)
-    _check_count("--workers", args.workers)
+    if args.workers is not None and args.scheduler is not None:
+        raise InputError(
+            f"--workers {args.workers} with --scheduler {args.scheduler}: the scheduler's own "
+            "workers run the study; expected --workers only for the local cluster (without "
+            "--scheduler)."
+        )
     spec = _load(args)
     require_set(spec)
-    out = args.out or f"sweep-{spec.task.name}"
+    out = f"sweep-{spec.task.name}" if args.out is None else args.out  # --out '' is refused
     _check_study_out(out)
     _preflight(spec, "simulate")  # every sample is a simulation of the file's loop
     settings = SweepSettings(samples=args.samples, iterations=args.iterations,
                              workers=args.workers, scheduler=args.scheduler,
-                             worst_starts=args.search_starts, search_rounds=args.search_rounds)
+                             worst_starts=args.search_starts, search_rounds=args.search_rounds,
+                             progress=not args.quiet)
     result = run_sweep(spec, out, settings, force=args.force)
     _interrupt.raise_if_interrupted()
     doc = write_sweep_outputs(result)
@@ -646,9 +687,43 @@ _EPILOG = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with its errors in one line, as rcopt's own: ``rcopt sweep: error:
+    --samples = 'x'; expected a whole number >= 1.`` (argparse prints its usage first, three
+    lines and more, and then the error), exit code 2; an unknown flag is reported by the
+    subcommand it was given to."""
+
+    #: The subcommands' parsers, by name (set on the top-level parser by build_parser).
+    commands: dict[str, argparse.ArgumentParser]
+
+    def parse_args(self, args=None, namespace=None):  # noqa: ANN001, ANN201 - argparse's
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            commands = getattr(self, "commands", {})
+            parser = commands.get(getattr(ns, "command", None) or "", self)
+            parser.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns
+
+    def error(self, message: str) -> NoReturn:
+        flag, sep, rest = message.partition(": ")
+        if sep and flag.startswith("argument "):  # "argument --samples: = 'x'; expected ..."
+            flag = flag.removeprefix("argument ")
+            value, paren, choices = rest.removeprefix("invalid choice: ").partition(
+                " (choose from ")
+            if rest.startswith("invalid choice: ") and paren:
+                choices = choices.removesuffix(")")
+                message = (f"{value} is not a command; expected one of {choices}." if
+                           flag == "COMMAND" else f"{flag} = {value}; expected one of {choices}.")
+            else:
+                message = f"{flag} {rest}" if rest.startswith("= ") else f"{flag}: {rest}"
+        else:  # the required flags, a flag it does not know: --help lists them
+            message += f"; see `{self.prog} --help`."
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``rcopt`` with every subcommand."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rcopt",
         description=(
             "Design, verify and deploy repetitive (iterative learning) control of robot "
@@ -656,10 +731,11 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog=_EPILOG,
     )
+    parser.commands = {}
     parser.add_argument("--version", action="version", version=f"rcopt {__version__}")
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     # --debug after the subcommand too; SUPPRESS keeps it from resetting the one given before.
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument(
         "--debug",
         action="store_true",
@@ -677,6 +753,7 @@ def build_parser() -> argparse.ArgumentParser:
         )
         add_args(p)
         p.set_defaults(handler=handler)
+        parser.commands[name] = p
     return parser
 
 
@@ -719,7 +796,10 @@ def _silence_stdout() -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``rcopt`` with ``argv`` (default: ``sys.argv[1:]``) and return the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help, --version (0) or a bad flag (2, its one line printed)
+        return stop.code if isinstance(stop.code, int) else 2
     if getattr(args, "handler", None) is None:
         parser.print_help()
         return 2

@@ -58,6 +58,7 @@ from rcopt.law_comparison import (
     law_conditions,
 )
 from rcopt.problem import PLACEMENTS, SPLINE_METHODS, ProblemSpec
+from rcopt.q_filter import resolve_q_filter
 from rcopt.robot import RobotModel
 from rcopt.simulation import SimulationResult, simulate
 from rcopt.splines import Trajectory, TrajectoryMetrics, trajectory_metrics
@@ -92,7 +93,8 @@ class StageEvent:
     """One step of progress through :func:`design`, passed to the ``progress`` callback."""
 
     stage: str
-    """One of :data:`STAGES`."""
+    """One of :data:`STAGES`, or ``"laws"``: the learning laws compared (``design(laws=...)``;
+    its time counts in the simulation stage's)."""
     method: str | None
     """The spline method the stage works on, or None for a stage of the whole design."""
     state: str
@@ -1023,6 +1025,7 @@ def design(
     """
     t_total = time.perf_counter()
     started = datetime.now(UTC).isoformat(timespec="seconds")
+    spec, _ = resolve_q_filter(spec)  # [ilc].q_filter_cutoff_hz = "design": once, here
     placement = spec.trajectory.placement if placement is None else placement
     check_choice("placement", placement, PLACEMENTS)
     chosen = _check_methods(spec, methods, placement)
@@ -1129,12 +1132,12 @@ def design(
 
     comparison = None
     if laws and best is not None:
-        emit("simulation", best.method, "start", message="laws " + ", ".join(laws))
+        emit("laws", best.method, "start", message=", ".join(laws))
         t0 = time.perf_counter()
         comparison = compare_laws(spec, laws, setup=setups[best.method], iterations=n_trials,
                                   method=best.method, reuse={spec.ilc.law: best.simulation})
         timings["simulation"] += time.perf_counter() - t0
-        emit("simulation", best.method, "done", time.perf_counter() - t0, "laws: " + "; ".join(
+        emit("laws", best.method, "done", time.perf_counter() - t0, "; ".join(
             f"{k} {r.simulation.rms_rad[-1]:.3g} rad" for k, r in comparison.runs.items()))
 
     certified: tuple[StabilityReport | BoxCertificate | None, str] | None = None
