@@ -46,6 +46,7 @@ from rcopt.learning.analysis import (
 from rcopt.learning.plant_symbol import (
     ConfigurationCover,
     every_configuration,
+    largest_proven_step,
     plant_symbol_condition,
 )
 from rcopt.problem import LAWS, ProblemSpec
@@ -184,6 +185,7 @@ class LawComparison:
                 "diverged_at": run.diverged_at,
                 "trial_cover": (None if sim.cover_check is None
                                 else sim.cover_check.as_dict()),
+                **({"steps_clamped": list(sim.steps_clamped)} if sim.step_sizes.size else {}),
             }
         return {"task": self.task, "iterations": self.iterations, "method": self.method,
                 "laws": out, "wall_s": self.wall_s}
@@ -588,6 +590,13 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
     method on the model's nominal trial); where that analysis does not cover the loop (observer
     B, unequal gains or weights, more joints) it falls back to the estimate below.
 
+    The gradient law's line search (``step_rule = "line-search"``, either method): with
+    :attr:`~rcopt.learning.GradientILC.max_step` the symbol's condition for every step in
+    (0, max_step] (``step_range``; the preconditioned direction as the norm-optimal update
+    with the step as its fraction), without it "not analysed" with the bound that would be
+    proven in the reason; the conjugate rule: "not analysed" (its direction carries the
+    earlier trials' errors).
+
     ``method = "lanczos"``: the condition at the trial's size, estimated:
 
     Both maps are linearised around the plant's first trial (u_l = 0, the nominal draws: no
@@ -634,13 +643,31 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
         return _plant_not_analysed(name, "||I - G_p H^-1 G^T Q_e||_Q <= 1",
                                    "with S > 0 the law converges to a balance of error and "
                                    "input; the error-norm condition is not its property")
-    if name == "gradient" and law.step_rule != "norm":
-        return _plant_not_analysed(name, "||e_(i+1)|| <= ||e_i|| on the plant",
-                                   "the line-search step depends on each trial's error; the "
-                                   "plant condition is analysed for the fixed-step rule only")
+    if name == "gradient" and law.step_rule == "conjugate":
+        return _plant_not_analysed(
+            name, "||e_(i+1)|| <= ||e_i|| on the plant",
+            "the conjugate direction p_i = z_i + gamma_i p_(i-1) carries the earlier trials' "
+            "errors, so the update is not a map of e_i alone and no step bound covers it; "
+            "step_rule = 'line-search' with [ilc].max_step has a proven plant condition")
     check_choice("method", method, ("symbol", "lanczos"))
     check_choice("configurations", configurations, ("trial", "every"))
-    if method == "symbol":
+    line_beta = None  # the line search's step bound, for the Lanczos estimate at it
+    if name == "gradient" and law.step_rule == "line-search":
+        euclidean = law.max_step is not None and law.preconditioner is None
+        if method == "symbol":
+            res = _line_search_plant_condition(law, setup, configurations, t0)
+            if res.status != "not analysed" or not euclidean:
+                return res
+            # the symbol does not analyse this loop: the estimate below, at the bound
+        elif not euclidean:
+            return _plant_not_analysed(
+                name, "||I - beta G_p G^T||_2 <= 1 for every step of the line search",
+                "the Lanczos estimate at the trial's size is made for a bounded line search "
+                "along G^T e only (at beta = max_step; [ilc].max_step is "
+                + ("not set" if law.max_step is None else "set, but the direction is the "
+                   "preconditioned H^-1 G^T e") + ")")
+        line_beta = law.max_step
+    if method == "symbol" and line_beta is None:
         if name == "gradient":
             if step_size is None:
                 shape0 = (setup.n_steps + 1, setup.n_joints)
@@ -690,14 +717,72 @@ def plant_condition(law: Any, setup: TrialSetup, *, backend: str = "auto",
             relaxation=law.schedule.fractions, iterations=lanczos_steps, rtol=1e-10,
             scope="plant of the file")
     else:
-        est = law.jacobian_norm(pt, u0)
-        beta = law.step_fraction / est.norm**2
+        if line_beta is None:
+            est = law.jacobian_norm(pt, u0)
+            beta = law.step_fraction / est.norm**2
+        else:
+            beta = line_beta
         conv = dataclasses.replace(
             gradient_convergence(beta, JacobianOperator.from_trial_map(law.trial_map, pt, u0),
                                  plant=plant, iterations=lanczos_steps),
             scope="plant of the file")
+        if line_beta is not None:  # ||I - beta G_p G^T|| is convex in beta, 1 at beta = 0
+            conv = dataclasses.replace(conv, reason=(
+                f"at the line search's largest step beta = max_step = {beta:.6g}; the norm is "
+                "convex in beta and 1 at beta = 0, so a value <= 1 there is one at every "
+                f"smaller step; {conv.reason}"))
     return dataclasses.replace(conv, reason=f"{conv.reason}; {around}; "
                                f"{time.perf_counter() - t0:.3g} s")
+
+
+def _line_search_plant_condition(law: GradientILC, setup: TrialSetup, configurations: str,
+                                 t0: float) -> LawConvergence:
+    """The plant condition of the gradient law's line search: proven for every step in
+    (0, max_step] (:func:`rcopt.learning.plant_symbol.plant_symbol_analysis` with
+    ``step_range``; the preconditioned direction as the norm-optimal update with the step as
+    its fraction); without ``max_step`` not analysed, the reason naming the largest bound
+    that would be proven (:func:`rcopt.learning.plant_symbol.largest_proven_step`)."""
+    pre = law.preconditioner is not None
+    kind = "norm-optimal" if pre else "gradient"
+    cond = ("||e_(i+1)|| <= ||e_i|| on the plant for every step in (0, max_step] "
+            "(sup sigma < 1 - margin; frozen, long horizon)")
+    weights = {"q_e": law.preconditioner_q_e, "r": law.preconditioner_r} if pre else {}
+    cover = (_first_trial_in(trial_cover(setup), setup, (law.trial_map, law.point(None)))
+             if configurations == "trial" else every_configuration())
+    where = "H^-1 G^T e" if pre else "G^T e"
+    if law.max_step is None:  # a coarse search for the hint ("auto" searches to 5 %)
+        found = largest_proven_step(setup.spec, kind, configurations=cover, rtol=0.25,
+                                    max_cells=50_000, **weights)
+        hint = (f"set [ilc].max_step = {found.step:.4g} or 'auto' for a proven condition "
+                f"({found.reason})" if found.step is not None
+                else f"no step bound is proven either: {found.reason}")
+        return _plant_not_analysed(
+            "gradient", cond, "the line-search step depends on each trial's error and is not "
+            f"bounded (no [ilc].max_step); the condition is proven for every step along {where} "
+            f"in (0, max_step] at once: {hint}; {time.perf_counter() - t0:.3g} s in all")
+    if pre and not law.max_step < 2.0:
+        return _plant_not_analysed(
+            "gradient", cond, f"max_step = {law.max_step:g} along H^-1 G^T e: at a step "
+            "fraction of 2 the frozen model's own gain reaches 2 (not monotone on the model "
+            "either); expected max_step < 2 with the preconditioner")
+    opts: dict[str, Any] = (
+        {"relaxation": law.max_step, **weights, "s": 0.0} if pre else {"step_size": law.max_step})
+    sym = plant_symbol_condition(setup.spec, kind, configurations=cover, step_range=True,
+                                 **opts)
+    if sym.status == "not analysed":
+        return dataclasses.replace(sym, law="gradient", condition=cond)
+    reason = (f"each step cut to beta <= max_step = {law.max_step:.6g}"
+              + (f" ({law.max_step_note})" if law.max_step_note else "")
+              + (" (the norm-optimal update with the step as its fraction: Q_e = "
+                 f"{np.ravel(law.preconditioner_q_e).tolist()}, R = "
+                 f"{np.ravel(law.preconditioner_r).tolist()}, S = 0)" if pre else "")
+              + f"; {sym.reason}")
+    if not sym.holds:
+        found = largest_proven_step(setup.spec, kind, configurations=cover, **weights)
+        if found.step is not None:
+            reason += f"; the largest bound proven: {found.step:.4g} ({found.reason})"
+    return dataclasses.replace(sym, law="gradient", condition=cond,
+                               reason=f"{reason}; {time.perf_counter() - t0:.3g} s in all")
 
 
 def certify_law(report: Any, spec: ProblemSpec, *, setup: TrialSetup | None = None,
