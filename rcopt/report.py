@@ -640,12 +640,14 @@ def _law_sections(result: DesignResult) -> list[_Section]:
             f"The same {cmp.iterations} trials (plant, reference, non-repeating draws) per "
             "law; trials to a level: the first trial with RMS at or below it (-: not reached); "
             "error floor: the median RMS of the last 20 % of the trials (\"still falling\" "
-            "where the RMS fell at each of those trials and by more than 10 % over them: then "
-            "it is no floor, only where the error has been); update: median wall "
+            "where the least-squares trend of log RMS over them fell by more than 10 % and by "
+            "more than 3 standard errors: then it is no floor, only where the error has "
+            "been); update: median wall "
             "time of one learning update between trials on this machine; trial: mean wall time "
             "of one plant trial (compiled rollout and metrics); build: compiling the "
             "law's trial map and solver (cached on disk). Every number: laws.json; "
-            "docs/learning.md explains the laws.",
+            "docs/learning.md explains the laws (its tables run them on rcopt simulate's "
+            "reference, the file's first method, not on this one: their trials differ).",
         ), note=True),
     ]
 
